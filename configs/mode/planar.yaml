@@ -1,0 +1,12 @@
+# Planar (CLIPort) mode: SE(2) pick and place on CLIPort's 320 x 160 grid at 3.125 mm.
+# The grid covers CLIPort's workspace relative to the robot base (x 0.25..0.75 m, y -0.5..0.5 m);
+# ManiSkill's table scene puts the Panda base at x = -0.615, hence the offsets.
+name: planar
+sixdof: false
+max_keypoints: 2
+heightmap:
+  bounds: [[-0.365, 0.135], [-0.5, 0.5], [0.0, 0.3]]
+  pixel_size: 0.003125
+n_rotations: 36
+roll_pitch_bins: 1
+roll_pitch_range: [-0.0, 0.0]

@@ -1,0 +1,11 @@
+# 6-DoF mode (6D-CLIPort / VLMbench): a 160 x 128 grid at 5.625 mm, tall enough for a cabinet
+# (top at ~0.45 m) and for pouring from above a cup.
+name: sixdof
+sixdof: true
+max_keypoints: 6
+heightmap:
+  bounds: [[-0.465, 0.255], [-0.45, 0.45], [0.0, 0.6]]
+  pixel_size: 0.005625
+n_rotations: 36
+roll_pitch_bins: 36
+roll_pitch_range: [-3.141592653589793, 3.141592653589793]

@@ -1,0 +1,16 @@
+# python scripts/show_obs.py out_dir=DIR seed=0 [task=NAME] [camera=cliport3] [camera.width=640 camera.height=480]
+defaults:
+  - mode: planar
+  - camera: five
+  - _self_
+
+task: cliport6d-boxes
+seed: 0
+out_dir: ${hydra:runtime.output_dir}
+scale: 2          # enlarge the fused maps in the PNGs for readability
+
+hydra:
+  run:
+    dir: outputs/show_obs/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,50 @@
+"""Render a scene's cameras and fused top-down maps to PNGs.
+
+    .venv/bin/python scripts/show_obs.py out_dir=DIR seed=0 [task=NAME] [mode=sixdof]
+
+Writes DIR/<camera>_{rgb,depth,seg}.png for every camera, DIR/fused_color.png and DIR/fused_height.png.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from cliport6d.sim.cameras import CONFIG_DIR
+
+
+@hydra.main(config_path=str(CONFIG_DIR), config_name="show_obs", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    from cliport6d import viz
+    from cliport6d.envs import make_env
+    from cliport6d.geometry import HeightmapSpec
+    from cliport6d.perception import fuse_views
+
+    out = Path(cfg.out_dir)
+    spec = HeightmapSpec.from_config(cfg.mode.heightmap)
+    env = make_env(cfg.task, camera=OmegaConf.to_container(cfg.camera, resolve=True))
+    env.reset(seed=int(cfg.seed))
+    u = env.unwrapped
+    t = time.perf_counter()
+    obs = u.capture()
+    t_capture = time.perf_counter() - t
+    for name, v in obs.views.items():
+        viz.save_png(out / f"{name}_rgb.png", v.rgb)
+        viz.save_png(out / f"{name}_depth.png", viz.depth_image(v.depth))
+        viz.save_png(out / f"{name}_seg.png", viz.seg_image(v.seg))
+    td = fuse_views(obs.views.values(), spec, u.robot_segmentation_ids())
+    color = td.color
+    extra = getattr(u, "annotate_topdown", None)
+    if extra is not None:
+        color = extra(color, spec)
+    viz.save_png(out / "fused_color.png", color, scale=int(cfg.scale))
+    viz.save_png(out / "fused_height.png", viz.height_image(td.height, spec.z_range, td.valid), scale=int(cfg.scale))
+    env.close()
+    print(f"capture of {len(obs.views)} cameras: {t_capture * 1e3:.0f} ms; pictures in {out.resolve()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+import os
+
+import pytest
+
+# Keep torch from oversubscribing CI's two cores when pytest runs alongside the renderer.
+os.environ.setdefault("OMP_NUM_THREADS", "2")
+
+
+@pytest.fixture(scope="session")
+def make_boxes_env():
+    """Build a ``cliport6d-boxes`` env with explicit boxes; closed at session end."""
+    import gymnasium as gym
+
+    import cliport6d.sim.boxes_scene  # noqa: F401  (registers the env)
+
+    envs = []
+
+    def make(boxes, **kwargs):
+        env = gym.make("cliport6d-boxes", boxes=boxes, **kwargs)
+        envs.append(env)
+        return env
+
+    yield make
+    for env in envs:
+        env.close()
