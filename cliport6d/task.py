@@ -1,0 +1,179 @@
+"""Task base class, colour and seed splits, and the registry / loader of task files.
+
+A task is a ManiSkill3 env (a :class:`~cliport6d.sim.scene.TabletopEnv`) registered by name with
+:func:`register_task`. It adds what CLIPort-style learning needs: the instruction for the current
+step, a scripted ``oracle`` that reads privileged simulator state, a ``reward`` with partial credit
+in [0, 1] (each completed sub-goal adds its share, as in Ravens), ``max_steps`` and ``success``.
+
+Task files live in the top-level ``tasks/`` folder (``tasks/planar``, ``tasks/sixdof``); users add
+their own in any folder named in config (``task_dirs``), without touching the package.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+import torch
+
+from cliport6d.actions import KeypointSequence
+from cliport6d.sim.scene import TabletopEnv
+
+TASKS_DIR = Path(__file__).resolve().parents[1] / "tasks"
+
+# ---- seeds: disjoint per split -------------------------------------------------------------------
+# Episode i of a split uses seed SPLIT_SEED_OFFSET[split] + i; ranges never overlap for i < 10^7.
+SPLITS = ("train", "val", "test")
+SPLIT_SEED_OFFSET = {"train": 0, "val": 10_000_000, "test": 20_000_000}
+
+
+def episode_seed(split: str, index: int) -> int:
+    if split not in SPLIT_SEED_OFFSET:
+        raise ValueError(f"unknown split '{split}'; expected one of {SPLITS}")
+    if not 0 <= index < 10_000_000:
+        raise ValueError(f"episode index {index} outside [0, 10^7)")
+    return SPLIT_SEED_OFFSET[split] + index
+
+
+# ---- colours: CLIPort's palette and its seen / unseen split ---------------------------------------
+COLORS = {
+    "blue": (78, 121, 167), "red": (255, 87, 89), "green": (89, 169, 79), "orange": (242, 142, 43),
+    "yellow": (237, 201, 72), "purple": (176, 122, 161), "pink": (255, 157, 167), "cyan": (118, 183, 178),
+    "brown": (156, 117, 95), "gray": (186, 176, 172), "white": (255, 255, 255),
+}
+# CLIPort trains on TRAIN_COLORS; its "unseen" evaluations add orange, purple, pink and white.
+SEEN_COLORS = ("blue", "red", "green", "yellow", "brown", "gray", "cyan")
+UNSEEN_COLORS = ("orange", "purple", "pink", "white")
+
+
+def rgba(name: str) -> list[float]:
+    r, g, b = COLORS[name]
+    return [r / 255, g / 255, b / 255, 1.0]
+
+
+def goal_colors(variant: str, split: str) -> tuple[str, ...]:
+    """Colours the instruction's objects are drawn from.
+
+    ``seen`` variants use the seen colours in every split. ``unseen`` variants train on seen colours
+    and are validated / tested on the unseen ones, so every evaluated instruction names a colour
+    never seen in training. ``all`` is the union (distractors).
+    """
+    if variant == "all":
+        return SEEN_COLORS + UNSEEN_COLORS
+    if variant == "seen" or split == "train":
+        return SEEN_COLORS
+    if variant == "unseen":
+        return UNSEEN_COLORS
+    raise ValueError(f"unknown colour variant '{variant}'; expected seen, unseen or all")
+
+
+# ---- the base class --------------------------------------------------------------------------------
+class Task(TabletopEnv):
+    """Base of every cliport6d task.
+
+    Subclasses set ``max_steps``, build their objects in ``_load_objects`` / ``_initialize_objects``
+    with ``rng`` (so a seed fixes the episode), and implement ``instruction``, ``oracle`` and
+    ``reward``. ``evaluate`` reports ``reward`` and ``success`` (reward >= 1 - 1e-6).
+
+    Args:
+        split: ``train`` / ``val`` / ``test`` (chooses colour and shape sets).
+        variant: colour (or shape) variant, e.g. ``seen`` or ``unseen``; set by the registered name.
+    """
+
+    max_steps: int = 10
+    variant_default: str = "seen"
+    lang_style: str = "goal"  # CLIPort's "goal" (one instruction per episode) or "step"
+
+    def __init__(self, *args, split: str = "train", variant: str | None = None, **kwargs):
+        if split not in SPLITS:
+            raise ValueError(f"unknown split '{split}'; expected one of {SPLITS}")
+        self.split = split
+        self.variant = variant or self.variant_default
+        kwargs.setdefault("control_mode", "pd_joint_pos")
+        super().__init__(*args, **kwargs)
+
+    # ---- what a task provides ---------------------------------------------------------------------
+    def instruction(self) -> str:
+        raise NotImplementedError
+
+    def oracle(self) -> KeypointSequence | None:
+        """The next action from privileged state, or None when nothing is left to do."""
+        raise NotImplementedError
+
+    def reward(self) -> float:
+        """Partial credit in [0, 1] from the current simulator state."""
+        raise NotImplementedError
+
+    # ---- shared ------------------------------------------------------------------------------------
+    def success(self) -> bool:
+        return self.reward() >= 1 - 1e-6
+
+    def evaluate(self) -> dict:
+        if not hasattr(self, "episode"):  # before the first episode is built
+            return {}
+        # ManiSkill's step() expects batched tensors here.
+        r = self.reward()
+        return {"reward": torch.tensor([r]), "success": torch.tensor([r >= 1 - 1e-6])}
+
+    def episode_info(self) -> dict:
+        """A JSON-able summary of the episode's sampled set-up (for metadata and tests)."""
+        return dict(getattr(self, "episode", {}))
+
+
+# ---- registry ----------------------------------------------------------------------------------------
+_REGISTRY: dict[str, dict] = {}
+
+
+def register_task(name: str, max_episode_steps: int = 100000, **defaults):
+    """Class decorator: register a Task under ``name`` (also as a ManiSkill env), with default kwargs
+    (e.g. ``variant="unseen"``). May be stacked to register several variants of one class."""
+    from mani_skill.utils.registration import register_env
+
+    def wrap(cls):
+        if name in _REGISTRY and _REGISTRY[name]["cls"].__qualname__ != cls.__qualname__:
+            raise ValueError(f"task name '{name}' is already registered by {_REGISTRY[name]['cls']}")
+        _REGISTRY[name] = {"cls": cls, "defaults": dict(defaults)}
+        register_env(name, max_episode_steps=max_episode_steps, **defaults)(cls)
+        return cls
+
+    return wrap
+
+
+_LOADED_DIRS: set[Path] = set()
+
+
+def load_task_files(dirs: Iterable[str | Path] = ()) -> None:
+    """Import every ``*.py`` under the built-in ``tasks/`` folder and any extra ``dirs``."""
+    for d in [TASKS_DIR, *map(Path, dirs)]:
+        d = d.resolve()
+        if d in _LOADED_DIRS:
+            continue
+        if not d.is_dir():
+            raise FileNotFoundError(f"task folder {d} does not exist (from config 'task_dirs')")
+        for f in sorted(d.rglob("*.py")):
+            if f.name.startswith("_"):
+                continue
+            mod = "cliport6d_tasks." + "_".join(f.relative_to(d).with_suffix("").parts) + f"_{abs(hash(str(d))) % 10**6}"
+            spec = importlib.util.spec_from_file_location(mod, f)
+            module = importlib.util.module_from_spec(spec)
+            sys.modules[mod] = module
+            spec.loader.exec_module(module)
+        _LOADED_DIRS.add(d)
+
+
+def task_names(dirs: Sequence[str | Path] = ()) -> list[str]:
+    load_task_files(dirs)
+    return sorted(_REGISTRY)
+
+
+def make_task(name: str, split: str = "train", task_dirs: Sequence[str | Path] = (), **kwargs):
+    """Build task ``name`` (a gym env; ``.unwrapped`` is the :class:`Task`)."""
+    import gymnasium as gym
+
+    load_task_files(task_dirs)
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown task '{name}'; registered tasks: {sorted(_REGISTRY)}")
+    return gym.make(name, split=split, **kwargs)

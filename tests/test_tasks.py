@@ -1,0 +1,84 @@
+"""Behaviour every registered task must show (parametrised over the registry, so new tasks are covered)."""
+
+import numpy as np
+import pytest
+
+from cliport6d.geometry import HeightmapSpec
+from cliport6d.rollout import oracle_act, run_episode
+from cliport6d.sim.objects import actor_pose
+from cliport6d.sim.robot import Executor
+from cliport6d.task import SEEN_COLORS, UNSEEN_COLORS, episode_seed, goal_colors, make_task, task_names
+
+ALL_TASKS = task_names()
+SPEC = HeightmapSpec(((-0.465, 0.255), (-0.45, 0.45), (0.0, 0.6)), 0.005625)  # sixdof spec covers both
+
+
+@pytest.fixture(scope="module")
+def envs():
+    made = {}
+
+    def get(name, split="train"):
+        if (name, split) not in made:
+            made[(name, split)] = make_task(name, split=split)
+        return made[(name, split)]
+
+    yield get
+    for e in made.values():
+        e.close()
+
+
+def scene_state(env):
+    u = env.unwrapped
+    poses = {n: np.round(actor_pose(a).position, 6).tolist() for n, a in sorted(u.scene.actors.items())}
+    return u.instruction(), u.episode_info(), poses
+
+
+@pytest.mark.parametrize("name", ALL_TASKS)
+def test_reset_is_deterministic(envs, name):
+    env = envs(name)
+    env.reset(seed=5)
+    a = scene_state(env)
+    env.reset(seed=6)
+    b = scene_state(env)
+    env.reset(seed=5)
+    assert scene_state(env) == a
+    assert b != a
+
+
+@pytest.mark.parametrize("name", ALL_TASKS)
+def test_oracle_solves_and_credit_rises(envs, name):
+    env = envs(name)
+    ex = Executor(env)
+    res = run_episode(env, ex, SPEC, oracle_act, seed=episode_seed("train", 0))
+    assert res.success, f"{name}: oracle failed ({res.failures}, reward {res.reward})"
+    rewards = [s.reward for s in res.steps]
+    assert rewards == sorted(rewards) and rewards[-1] == pytest.approx(1.0)
+    assert 0.0 <= rewards[0] <= 1.0
+
+
+def test_colour_sets_are_disjoint():
+    assert not set(SEEN_COLORS) & set(UNSEEN_COLORS)
+    assert goal_colors("unseen", "train") == SEEN_COLORS
+    assert set(goal_colors("unseen", "test")) == set(UNSEEN_COLORS)
+    assert goal_colors("seen", "test") == SEEN_COLORS
+
+
+def test_seeds_are_disjoint_between_splits():
+    ranges = {s: {episode_seed(s, 0), episode_seed(s, 9_999_999)} for s in ("train", "val", "test")}
+    lo_hi = sorted((min(v), max(v)) for v in ranges.values())
+    assert all(a[1] < b[0] for a, b in zip(lo_hi, lo_hi[1:]))
+    with pytest.raises(ValueError, match="unknown split"):
+        episode_seed("dev", 0)
+
+
+def test_unseen_variant_uses_unseen_colours_at_test(envs):
+    env = envs("put-blocks-in-bowls-unseen-colors", "test")
+    for seed in range(3):
+        env.reset(seed=episode_seed("test", seed))
+        info = env.unwrapped.episode_info()
+        assert info["pick_color"] in UNSEEN_COLORS and info["place_color"] in UNSEEN_COLORS
+
+
+def test_unknown_task_names_the_registry():
+    with pytest.raises(KeyError, match="put-blocks-in-bowls-seen-colors"):
+        make_task("no-such-task")
