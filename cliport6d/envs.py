@@ -14,8 +14,10 @@ def make_env(name: str, **kwargs: Any):
     from mani_skill.utils.registration import REGISTERED_ENVS
 
     import cliport6d.sim.boxes_scene  # noqa: F401
+    from cliport6d.task import load_task_files
 
+    load_task_files()
     if name not in REGISTERED_ENVS:
-        ours = sorted(k for k, v in REGISTERED_ENVS.items() if v.cls.__module__.startswith(("cliport6d", "tasks")))
+        ours = sorted(k for k, v in REGISTERED_ENVS.items() if v.cls.__module__.startswith("cliport6d"))
         raise KeyError(f"unknown task or scene '{name}'; registered: {ours}")
     return gym.make(name, **kwargs)

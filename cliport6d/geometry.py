@@ -300,14 +300,3 @@ def yaw_to_bin(yaw: np.ndarray | float, n_rotations: int) -> np.ndarray:
 def bin_to_yaw(k: np.ndarray | int, n_rotations: int) -> np.ndarray:
     """Bin index -> yaw in ``[-pi, pi)``."""
     return wrap_angle(np.asarray(k, dtype=np.float64) * 2 * np.pi / n_rotations)
-
-
-def angle_to_bin(angle: np.ndarray | float, n_bins: int, lo: float, hi: float) -> np.ndarray:
-    """Angle in ``[lo, hi]`` -> one of ``n_bins`` equal bins (clipped at the ends)."""
-    t = (np.asarray(angle, dtype=np.float64) - lo) / (hi - lo)
-    return np.clip(np.floor(t * n_bins), 0, n_bins - 1).astype(np.int64)
-
-
-def bin_to_angle(k: np.ndarray | int, n_bins: int, lo: float, hi: float) -> np.ndarray:
-    """Bin index -> the angle at its centre."""
-    return lo + (np.asarray(k, dtype=np.float64) + 0.5) * (hi - lo) / n_bins

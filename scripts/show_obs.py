@@ -2,7 +2,9 @@
 
     .venv/bin/python scripts/show_obs.py out_dir=DIR seed=0 [task=NAME] [mode=sixdof]
 
-Writes DIR/<camera>_{rgb,depth,seg}.png for every camera, DIR/fused_color.png and DIR/fused_height.png.
+Writes DIR/<camera>_{rgb,depth,seg}.png for every camera, DIR/fused_color.png and DIR/fused_height.png;
+for a task also DIR/fused_oracle.png (the oracle's keypoints drawn on the fused map: numbered
+circles with a yaw tick) and DIR/instruction.txt.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import time
 from pathlib import Path
 
 import hydra
+import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from cliport6d.sim.cameras import CONFIG_DIR
@@ -20,6 +23,7 @@ from cliport6d.sim.cameras import CONFIG_DIR
 def main(cfg: DictConfig) -> None:
     from cliport6d import viz
     from cliport6d.envs import make_env
+    from cliport6d.task import Task
     from cliport6d.geometry import HeightmapSpec
     from cliport6d.perception import fuse_views
 
@@ -36,12 +40,17 @@ def main(cfg: DictConfig) -> None:
         viz.save_png(out / f"{name}_depth.png", viz.depth_image(v.depth))
         viz.save_png(out / f"{name}_seg.png", viz.seg_image(v.seg))
     td = fuse_views(obs.views.values(), spec, u.robot_segmentation_ids())
-    color = td.color
-    extra = getattr(u, "annotate_topdown", None)
-    if extra is not None:
-        color = extra(color, spec)
-    viz.save_png(out / "fused_color.png", color, scale=int(cfg.scale))
-    viz.save_png(out / "fused_height.png", viz.height_image(td.height, spec.z_range, td.valid), scale=int(cfg.scale))
+    scale = int(cfg.scale)
+    viz.save_png(out / "fused_color.png", td.color, scale=scale)
+    viz.save_png(out / "fused_height.png", viz.height_image(td.height, spec.z_range, td.valid), scale=scale)
+    if isinstance(u, Task):
+        action = u.oracle()
+        (out / "instruction.txt").write_text(u.instruction() + "\n")
+        if action is not None:
+            big = np.repeat(np.repeat(td.color, scale, 0), scale, 1)
+            rcs = [(spec.world_to_pixel(kp.position) + 0.5) * scale for kp in action]
+            viz.save_png(out / "fused_oracle.png", viz.draw_keypoints(big, rcs, [kp.euler[2] for kp in action], radius=3 * scale))
+        print(f"instruction: {u.instruction()}; oracle: {0 if action is None else len(action)} keypoints")
     env.close()
     print(f"capture of {len(obs.views)} cameras: {t_capture * 1e3:.0f} ms; pictures in {out.resolve()}")
 

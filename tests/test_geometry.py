@@ -119,5 +119,3 @@ def test_yaw_bins():
     assert g.yaw_to_bin(0.0, 36) == 0 and g.yaw_to_bin(2 * np.pi - 0.01, 36) == 0
     k = np.arange(36)
     np.testing.assert_array_equal(g.yaw_to_bin(g.bin_to_yaw(k, 36), 36), k)
-    k = np.arange(12)
-    np.testing.assert_array_equal(g.angle_to_bin(g.bin_to_angle(k, 12, -np.pi, np.pi), 12, -np.pi, np.pi), k)

@@ -8,5 +8,5 @@ heightmap:
   bounds: [[-0.365, 0.135], [-0.5, 0.5], [0.0, 0.3]]
   pixel_size: 0.003125
 n_rotations: 36
-roll_pitch_bins: 1
-roll_pitch_range: [-0.0, 0.0]
+roll_pitch_bins: 1    # planar: roll = pitch = 0
+approach: 0.1     # metres: CLIPort primitive approaches and leaves each keypoint straight along z

@@ -2,10 +2,10 @@
 # (top at ~0.45 m) and for pouring from above a cup.
 name: sixdof
 sixdof: true
-max_keypoints: 6
+max_keypoints: 8
 heightmap:
   bounds: [[-0.465, 0.255], [-0.45, 0.45], [0.0, 0.6]]
   pixel_size: 0.005625
 n_rotations: 36
-roll_pitch_bins: 36
-roll_pitch_range: [-3.141592653589793, 3.141592653589793]
+roll_pitch_bins: 36   # circular bins of 10 deg centred on 0, 10, ..., like yaw's
+approach: 0.0     # 6-DoF keypoints are reached directly; the oracle adds approach keypoints itself

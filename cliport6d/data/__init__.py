@@ -1,0 +1,1 @@
+"""Episode files, demonstration generation, labels, dataset and augmentation."""

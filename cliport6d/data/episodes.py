@@ -1,0 +1,165 @@
+"""Episode files: one compressed HDF5 file per successful demonstration.
+
+Layout of ``<data_dir>/<task>-<split>/<seed:09d>.h5``::
+
+    attrs: format, format_version, task, split, seed, package_version, label_spec (JSON),
+           config (JSON: mode, camera), episode_info (JSON), n_steps, reward, success
+    steps/<t>/  (t = 0 .. n_steps-1)
+        color  (H, W, 3) uint8     height (H, W) float32     valid (H, W) bool
+        attrs: instruction (str), reward (float, after the step)
+        keypoints/<field>  arrays with leading axis K (see cliport6d.data.labels.encode)
+        views/<camera>/{rgb, depth, seg}   only when raw images are kept
+
+Files are written to a temporary name and renamed, so a crash never leaves a half-written
+episode under the final name. :func:`read_episode` validates and names the file in every error.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+
+import cliport6d
+from cliport6d.data.labels import LabelSpec
+from cliport6d.perception import TopDown
+
+FORMAT = "cliport6d-episode"
+FORMAT_VERSION = 1
+KEYPOINT_FIELDS = ("position", "quat", "rc", "yaw", "yaw_bin", "z", "roll", "pitch", "roll_bin", "pitch_bin",
+                   "gripper", "approach", "retreat")
+
+
+class EpisodeFileError(ValueError):
+    """An episode file that is missing, truncated, foreign, or made for another spec."""
+
+
+@dataclass
+class Step:
+    color: np.ndarray
+    height: np.ndarray
+    valid: np.ndarray
+    instruction: str
+    reward: float
+    keypoints: dict[str, np.ndarray]
+    views: dict[str, dict[str, np.ndarray]] | None = None
+
+
+@dataclass
+class Episode:
+    path: Path
+    task: str
+    split: str
+    seed: int
+    label_spec: dict
+    info: dict
+    config: dict
+    steps: list[Step]
+    reward: float
+
+
+def episode_path(data_dir: str | Path, task: str, split: str, seed: int) -> Path:
+    return Path(data_dir) / f"{task}-{split}" / f"{seed:09d}.h5"
+
+
+def write_episode(path: str | Path, *, task: str, split: str, seed: int, label_spec: LabelSpec,
+                  config: Mapping[str, Any], info: Mapping[str, Any], steps: list[dict[str, Any]], reward: float) -> Path:
+    """Write one episode atomically. Each step dict holds ``topdown`` (TopDown), ``instruction``,
+    ``reward``, ``keypoints`` (labels.encode output) and optionally ``views`` {camera: {rgb, depth, seg}}."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    comp = dict(compression="gzip", compression_opts=4)
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, task=task, split=split, seed=int(seed),
+                           package_version=cliport6d.__version__, label_spec=json.dumps(label_spec.to_dict()),
+                           config=json.dumps(config, default=str), episode_info=json.dumps(info, default=str),
+                           n_steps=len(steps), reward=float(reward), success=bool(reward >= 1 - 1e-6))
+            for t, s in enumerate(steps):
+                g = f.create_group(f"steps/{t}")
+                td: TopDown = s["topdown"]
+                g.create_dataset("color", data=td.color, **comp)
+                g.create_dataset("height", data=td.height, **comp)
+                g.create_dataset("valid", data=td.valid, **comp)
+                g.attrs["instruction"] = s["instruction"]
+                g.attrs["reward"] = float(s["reward"])
+                for k in KEYPOINT_FIELDS:
+                    g.create_dataset(f"keypoints/{k}", data=np.asarray(s["keypoints"][k]))
+                for cam, imgs in (s.get("views") or {}).items():
+                    for k, v in imgs.items():
+                        g.create_dataset(f"views/{cam}/{k}", data=v, **comp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def _open(path: Path, expect_spec: LabelSpec | None) -> tuple[h5py.File, dict]:
+    if not path.is_file():
+        raise EpisodeFileError(f"{path}: no such episode file (generate demos with scripts/demos.py)")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise EpisodeFileError(f"{path}: not a readable HDF5 file ({e}); it may be truncated: delete it and re-run scripts/demos.py, which resumes") from e
+    fmt = f.attrs.get("format")
+    if fmt != FORMAT:
+        f.close()
+        raise EpisodeFileError(f"{path}: not a cliport6d episode file (format attribute {fmt!r})")
+    if int(f.attrs["format_version"]) != FORMAT_VERSION:
+        version = f.attrs["format_version"]
+        f.close()
+        raise EpisodeFileError(f"{path}: episode format version {version} but this code reads {FORMAT_VERSION}")
+    spec = json.loads(f.attrs["label_spec"])
+    if expect_spec is not None and spec != expect_spec.to_dict():
+        f.close()
+        raise EpisodeFileError(
+            f"{path}: made for another mode/spec ({spec}) than requested ({expect_spec.to_dict()}); "
+            "regenerate demos with the same mode config or train with the mode the demos were made for")
+    return f, spec
+
+
+def check_episode(path: str | Path, expect_spec: LabelSpec | None = None) -> None:
+    """Validate an episode file's header (format, version, spec, step groups) without reading arrays."""
+    path = Path(path)
+    f, _ = _open(path, expect_spec)
+    with f:
+        missing = [t for t in range(int(f.attrs["n_steps"])) if f"steps/{t}/keypoints/rc" not in f]
+        if missing:
+            raise EpisodeFileError(f"{path}: incomplete episode (steps {missing} missing); delete it and re-run scripts/demos.py")
+
+
+def read_episode(path: str | Path, expect_spec: LabelSpec | None = None, load_views: bool = False) -> Episode:
+    """Read and validate an episode file; ``expect_spec`` rejects files made for another spec."""
+    path = Path(path)
+    f, spec = _open(path, expect_spec)
+    with f:
+        try:
+            steps = []
+            for t in range(int(f.attrs["n_steps"])):
+                g = f[f"steps/{t}"]
+                views = None
+                if load_views and "views" in g:
+                    views = {cam: {k: g[f"views/{cam}/{k}"][()] for k in g[f"views/{cam}"]} for cam in g["views"]}
+                steps.append(Step(
+                    color=g["color"][()], height=g["height"][()], valid=g["valid"][()],
+                    instruction=str(g.attrs["instruction"]), reward=float(g.attrs["reward"]),
+                    keypoints={k: g[f"keypoints/{k}"][()] for k in KEYPOINT_FIELDS}, views=views,
+                ))
+        except (KeyError, OSError, ValueError) as e:
+            raise EpisodeFileError(f"{path}: corrupt or incomplete episode ({e}); delete it and re-run scripts/demos.py") from e
+        return Episode(path=path, task=str(f.attrs["task"]), split=str(f.attrs["split"]), seed=int(f.attrs["seed"]),
+                       label_spec=spec, info=json.loads(f.attrs["episode_info"]), config=json.loads(f.attrs["config"]),
+                       steps=steps, reward=float(f.attrs["reward"]))
+
+
+def list_episodes(data_dir: str | Path, task: str, split: str) -> list[Path]:
+    """Episode files of ``task``/``split`` in seed order (temporary files excluded)."""
+    d = Path(data_dir) / f"{task}-{split}"
+    return sorted(p for p in d.glob("*.h5") if not p.name.startswith(".")) if d.is_dir() else []

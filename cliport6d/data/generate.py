@@ -1,0 +1,157 @@
+"""Demonstration generation: run the oracle on a split's seeds and keep the successful episodes.
+
+Resumable: episodes already on disk are kept and skipped, seeds that failed before are listed in
+``failed_seeds.json`` beside them and not retried, and every file is written atomically.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import multiprocessing as mp
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterator, Mapping
+
+from tqdm import tqdm
+
+from cliport6d.data.episodes import EpisodeFileError, check_episode, episode_path, write_episode
+from cliport6d.data.labels import LabelSpec, encode
+from cliport6d.task import episode_seed
+
+
+@dataclass
+class DemoJob:
+    task: str
+    split: str
+    data_dir: str
+    mode: dict
+    camera: dict
+    save_views: bool = False
+    task_dirs: tuple = ()
+
+
+@dataclass
+class DemoReport:
+    written: int = 0
+    existing: int = 0
+    failed: dict[int, str] = field(default_factory=dict)
+
+    def reasons(self) -> collections.Counter:
+        return collections.Counter(self.failed.values())
+
+
+_WORKER: dict[str, Any] = {}
+
+
+def _setup(job: DemoJob) -> None:
+    # Each worker process builds its own simulator; one torch thread keeps workers from fighting.
+    import torch
+
+    from cliport6d.sim.robot import Executor
+    from cliport6d.task import make_task
+
+    torch.set_num_threads(1)
+    env = make_task(job.task, split=job.split, camera=job.camera, task_dirs=job.task_dirs)
+    env.reset(seed=0)
+    _WORKER.update(job=job, env=env, executor=Executor(env), spec=LabelSpec.from_config(job.mode))
+
+
+def _run(index: int) -> tuple[int, int, str | None]:
+    """Run episode ``index`` of the split; write it if the oracle succeeds. -> (index, seed, failure)."""
+    from cliport6d.rollout import oracle_act, run_episode
+
+    job: DemoJob = _WORKER["job"]
+    spec: LabelSpec = _WORKER["spec"]
+    env = _WORKER["env"]
+    seed = episode_seed(job.split, index)
+    try:
+        res = run_episode(env, _WORKER["executor"], spec.heightmap, oracle_act, seed, keep_observations=job.save_views)
+    except Exception as e:  # a crash in one seed must not end the run; it is reported instead
+        return index, seed, f"error:{type(e).__name__}: {e}"
+    if not res.success:
+        why = res.failures[-1] if res.failures else f"reward {res.reward:.2f} after {len(res.steps)} steps ({res.stopped})"
+        return index, seed, why
+    steps = []
+    for s in res.steps:
+        views = None
+        if job.save_views and s.observation is not None:
+            views = {n: {"rgb": v.rgb, "depth": v.depth, "seg": v.seg} for n, v in s.observation.views.items()}
+        steps.append({"topdown": s.topdown, "instruction": s.instruction, "reward": s.reward,
+                      "keypoints": encode(s.action, spec), "views": views})
+    write_episode(episode_path(job.data_dir, job.task, job.split, seed), task=job.task, split=job.split, seed=seed,
+                  label_spec=spec, config={"mode": job.mode, "camera": job.camera}, info=env.unwrapped.episode_info(),
+                  steps=steps, reward=res.reward)
+    return index, seed, None
+
+
+def _candidates(job: DemoJob, failed: Mapping[int, str], report: DemoReport, n: int, spec: LabelSpec) -> Iterator[int]:
+    """Episode indices still to run, in order, skipping valid files and known failures."""
+    have, i = 0, 0
+    while True:
+        seed = episode_seed(job.split, i)
+        path = episode_path(job.data_dir, job.task, job.split, seed)
+        if path.exists():
+            try:
+                check_episode(path, expect_spec=spec)
+                have += 1
+                report.existing += 1
+                if have >= n:
+                    return
+                i += 1
+                continue
+            except EpisodeFileError:
+                path.unlink()  # a damaged file from an interrupted run is regenerated
+        if str(seed) not in failed:
+            yield i
+        i += 1
+
+
+def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 4) -> DemoReport:
+    """Make ``n`` successful episodes of ``job`` (counting those already on disk)."""
+    spec = LabelSpec.from_config(job.mode)
+    out_dir = Path(job.data_dir) / f"{job.task}-{job.split}"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for stale in out_dir.glob(".*.tmp"):  # left by a worker killed mid-write
+        stale.unlink()
+    failed_file = out_dir / "failed_seeds.json"
+    failed: dict[str, str] = json.loads(failed_file.read_text()) if failed_file.exists() else {}
+    report = DemoReport()
+    todo = list(_take(_candidates(job, failed, report, n, spec), n * max_attempts_factor))
+    need = n - report.existing
+    bar = tqdm(total=n, initial=report.existing, desc=f"{job.task}-{job.split}", unit="episode")
+
+    def record(index: int, seed: int, why: str | None) -> None:
+        if why is None:
+            report.written += 1
+            bar.update(1)
+        else:
+            report.failed[seed] = why
+            failed[str(seed)] = why
+            tmp = failed_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps(failed, indent=1, sort_keys=True))
+            os.replace(tmp, failed_file)
+
+    if need > 0:
+        if workers <= 1:
+            _setup(job)
+            for i in todo:
+                record(*_run(i))
+                if report.written >= need:
+                    break
+        else:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_setup, initargs=(job,)) as pool:
+                for res in pool.imap(_run, todo):
+                    record(*res)
+                    if report.written >= need:
+                        pool.terminate()
+                        break
+    bar.close()
+    return report
+
+
+def _take(it: Iterator[int], k: int) -> Iterator[int]:
+    for _, x in zip(range(k), it):
+        yield x

@@ -1,0 +1,19 @@
+# python scripts/demos.py task=NAME split=train n=100 data_dir=DIR [workers=2] [save_views=true] [mode=sixdof]
+defaults:
+  - mode: planar
+  - camera: five
+  - _self_
+
+task: put-blocks-in-bowls-seen-colors
+split: train
+n: 10
+data_dir: data
+workers: 1
+save_views: false     # also store each camera's rgb / depth / seg (large)
+task_dirs: []         # extra folders of user task files
+
+hydra:
+  run:
+    dir: outputs/demos/${task}-${split}/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

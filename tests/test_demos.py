@@ -1,0 +1,108 @@
+"""Demonstration files: contents, resume, atomic writes and clear errors."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from cliport6d.data.episodes import EpisodeFileError, check_episode, list_episodes, read_episode
+from cliport6d.data.generate import DemoJob, generate
+from cliport6d.data.labels import LabelSpec, decode, encode
+from cliport6d.sim.cameras import CONFIG_DIR, load_rig_config
+
+TASK = "put-blocks-in-bowls-seen-colors"
+
+
+def mode(name="planar"):
+    return OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "mode" / f"{name}.yaml"))
+
+
+@pytest.fixture(scope="module")
+def demo_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("demos")
+    report = generate(DemoJob(TASK, "train", str(d), mode(), load_rig_config("five")), n=2)
+    assert report.written == 2
+    return d
+
+
+def test_episode_contents(demo_dir):
+    spec = LabelSpec.from_config(mode())
+    files = list_episodes(demo_dir, TASK, "train")
+    assert len(files) == 2
+    ep = read_episode(files[0], expect_spec=spec)
+    assert ep.task == TASK and ep.split == "train" and ep.reward == pytest.approx(1.0)
+    assert ep.config["mode"]["name"] == "planar" and "pick_color" in ep.info
+    s = ep.steps[0]
+    assert s.color.shape == (320, 160, 3) and s.color.dtype == np.uint8 and s.height.shape == (320, 160)
+    assert s.instruction.startswith("put the ") and s.keypoints["rc"].shape == (2, 2)
+    # the pick label sits on the block: a cell with height about a block's height
+    r, c = s.keypoints["rc"][0]
+    assert 0.03 < s.height[r, c] < 0.05
+    assert s.keypoints["gripper"].tolist() == [1.0, 0.0]
+
+
+def test_resume_keeps_existing_and_adds_no_duplicates(demo_dir):
+    before = {p.name: p.stat().st_mtime_ns for p in list_episodes(demo_dir, TASK, "train")}
+    report = generate(DemoJob(TASK, "train", str(demo_dir), mode(), load_rig_config("five")), n=3)
+    after = list_episodes(demo_dir, TASK, "train")
+    assert report.existing == 2 and report.written == 1 and len(after) == 3
+    assert {p.name: p.stat().st_mtime_ns for p in after if p.name in before} == before
+    assert len({p.name for p in after}) == 3
+    assert not list(demo_dir.rglob(".*.tmp"))
+
+
+def test_truncated_and_foreign_files_give_clear_errors(demo_dir, tmp_path):
+    src = list_episodes(demo_dir, TASK, "train")[0]
+    bad = tmp_path / "truncated.h5"
+    bad.write_bytes(src.read_bytes()[:2000])
+    with pytest.raises(EpisodeFileError, match="truncated.h5"):
+        read_episode(bad)
+    foreign = tmp_path / "foreign.h5"
+    with h5py.File(foreign, "w") as f:
+        f.attrs["format"] = "something-else"
+    with pytest.raises(EpisodeFileError, match="not a cliport6d episode"):
+        check_episode(foreign)
+    with pytest.raises(EpisodeFileError, match="no such episode"):
+        read_episode(tmp_path / "missing.h5")
+
+
+def test_file_for_another_spec_is_rejected(demo_dir):
+    src = list_episodes(demo_dir, TASK, "train")[0]
+    with pytest.raises(EpisodeFileError, match="another mode/spec"):
+        read_episode(src, expect_spec=LabelSpec.from_config(mode("sixdof")))
+
+
+def test_damaged_file_is_regenerated_on_resume(demo_dir):
+    victim = list_episodes(demo_dir, TASK, "train")[0]
+    victim.write_bytes(b"not hdf5")
+    generate(DemoJob(TASK, "train", str(demo_dir), mode(), load_rig_config("five")), n=3)
+    read_episode(victim)  # valid again
+
+
+def test_labels_round_trip_through_decode():
+    from cliport6d.actions import pick_place
+
+    spec = LabelSpec.from_config(mode())
+    action = pick_place([-0.1, 0.05, 0.02], [0.0, -0.2, 0.05], pick_yaw=0.5, place_yaw=-1.0)
+    lab = encode(action, spec)
+    back = decode(lab["rc"], lab["yaw_bin"], lab["z"], lab["roll_bin"], lab["pitch_bin"], lab["gripper"], spec)
+    for a, b in zip(action, back):
+        assert np.abs(a.position - b.position).max() <= spec.heightmap.pixel_size
+        assert abs(a.euler[2] - b.euler[2]) <= np.pi / spec.n_rotations + 1e-9
+        assert a.gripper == b.gripper and a.approach == b.approach
+
+
+def test_failed_seeds_are_recorded(tmp_path, monkeypatch):
+    import cliport6d.data.generate as gen
+
+    def always_fail(index):
+        return index, gen.episode_seed("train", index), "plan:test failure"
+
+    monkeypatch.setattr(gen, "_setup", lambda job: None)
+    monkeypatch.setattr(gen, "_run", always_fail)
+    report = generate(DemoJob(TASK, "train", str(tmp_path), mode(), {}), n=2, max_attempts_factor=2)
+    assert report.written == 0 and len(report.failed) == 4
+    recorded = json.loads((tmp_path / f"{TASK}-train" / "failed_seeds.json").read_text())
+    assert set(recorded.values()) == {"plan:test failure"}
