@@ -177,3 +177,25 @@ def make_task(name: str, split: str = "train", task_dirs: Sequence[str | Path] =
     if name not in _REGISTRY:
         raise KeyError(f"unknown task '{name}'; registered tasks: {sorted(_REGISTRY)}")
     return gym.make(name, split=split, **kwargs)
+
+
+TASK_GROUPS_FILE = Path(__file__).resolve().parents[1] / "configs" / "task_groups.yaml"
+
+
+def expand_tasks(task: str | Sequence[str], task_dirs: Sequence[str | Path] = ()) -> list[str]:
+    """A task name, a list of names, or a group name from ``configs/task_groups.yaml`` -> names.
+
+    Every name is checked against the registry (``KeyError`` listing the known tasks and groups).
+    """
+    from omegaconf import OmegaConf
+
+    groups = OmegaConf.to_container(OmegaConf.load(TASK_GROUPS_FILE)) if TASK_GROUPS_FILE.is_file() else {}
+    names = [task] if isinstance(task, str) else list(task)
+    out: list[str] = []
+    for n in names:
+        out.extend(groups[n] if n in groups else [n])
+    known = task_names(task_dirs)
+    unknown = [n for n in out if n not in known]
+    if unknown:
+        raise KeyError(f"unknown task(s) {unknown}; registered tasks: {known}; groups: {sorted(groups)}")
+    return out

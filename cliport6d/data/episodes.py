@@ -117,11 +117,13 @@ def _open(path: Path, expect_spec: LabelSpec | None) -> tuple[h5py.File, dict]:
         f.close()
         raise EpisodeFileError(f"{path}: episode format version {version} but this code reads {FORMAT_VERSION}")
     spec = json.loads(f.attrs["label_spec"])
-    if expect_spec is not None and spec != expect_spec.to_dict():
+    # Only the map grid must match: discrete rotation labels are recomputed from the stored angles.
+    if expect_spec is not None and spec["heightmap"] != expect_spec.heightmap.to_dict():
         f.close()
         raise EpisodeFileError(
-            f"{path}: made for another mode/spec ({spec}) than requested ({expect_spec.to_dict()}); "
-            "regenerate demos with the same mode config or train with the mode the demos were made for")
+            f"{path}: made for another mode/spec (heightmap {spec['heightmap']}) than requested "
+            f"({expect_spec.heightmap.to_dict()}); regenerate demos with the same mode config or train "
+            "with the mode the demos were made for")
     return f, spec
 
 

@@ -10,3 +10,8 @@ heightmap:
 n_rotations: 36
 roll_pitch_bins: 1    # planar: roll = pitch = 0
 approach: 0.1     # metres: CLIPort primitive approaches and leaves each keypoint straight along z
+# Planar primitive: z comes from the heightmap at the predicted cell.
+pick_depth: 0.02        # grasp this far below the local top surface
+place_clearance: 0.05   # release this far above the surface at the place cell
+min_z: 0.01
+window: 1               # cells around the prediction searched for the top surface

@@ -1,0 +1,108 @@
+"""Training samples from episode files: one sample per decision step, batched for the model.
+
+Batch layout (what ``cliport6d.models`` consumes)::
+
+    color (B, H, W, 3) uint8     height (B, H, W) float32 metres above z_min     instruction list[str]
+    kp_rc (B, K, 2) int64        kp_yaw_bin (B, K) int64    kp_z (B, K) float32
+    kp_roll_bin, kp_pitch_bin (B, K) int64                  kp_gripper (B, K) float32 (1 = closed)
+    n_keypoints (B,) int64       (K = the batch's longest sequence; padding beyond n_keypoints)
+
+Discrete rotation bins are computed here from the stored angles with the training mode's
+:class:`~cliport6d.data.labels.LabelSpec`, after augmentation has turned the yaw.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+import torch
+
+from cliport6d.data.augment import augment_sample
+from cliport6d.data.episodes import list_episodes, read_episode
+from cliport6d.data.labels import LabelSpec
+from cliport6d.geometry import yaw_to_bin
+
+
+class DatasetError(ValueError):
+    """Missing or insufficient demonstrations."""
+
+
+class DemoDataset:
+    """The first ``n_demos`` episodes of each task's ``split``, held in memory.
+
+    Args:
+        data_dir: folder with ``<task>-<split>/`` episode folders (``scripts/demos.py``).
+        tasks: task names; samples are drawn uniformly over all steps of all tasks.
+        n_demos: episodes per task (an error if fewer exist).
+    """
+
+    def __init__(self, data_dir: str | Path, tasks: Sequence[str], split: str, n_demos: int, spec: LabelSpec):
+        self.spec = spec
+        self.samples: list[dict] = []
+        self.episodes: dict[str, list[Path]] = {}
+        for task in tasks:
+            files = list_episodes(data_dir, task, split)[:n_demos]
+            if len(files) < n_demos:
+                raise DatasetError(
+                    f"{Path(data_dir) / f'{task}-{split}'}: {len(files)} episodes, {n_demos} requested; make them with "
+                    f".venv/bin/python scripts/demos.py task={task} split={split} n={n_demos} data_dir={data_dir} mode=<same mode>")
+            self.episodes[task] = files
+            for f in files:
+                ep = read_episode(f, expect_spec=spec)
+                for t, s in enumerate(ep.steps):
+                    k = s.keypoints
+                    self.samples.append({
+                        "task": task, "episode": f.name, "t": t, "color": s.color, "height": s.height, "valid": s.valid,
+                        "instruction": s.instruction, "rc": k["rc"], "yaw": k["yaw"], "z": k["z"], "roll": k["roll"],
+                        "pitch": k["pitch"], "gripper": k["gripper"], "position": k["position"],
+                    })
+        if not self.samples:
+            raise DatasetError(f"no training steps found for tasks {list(tasks)} in {data_dir}")
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def sample(self, i: int, rng: np.random.Generator | None = None) -> dict:
+        """Sample ``i``, SE(2)-augmented when ``rng`` is given."""
+        s = self.samples[i]
+        return augment_sample(s, self.spec.heightmap, rng) if rng is not None else s
+
+    def batches(self, batch_size: int, rng: np.random.Generator, augment: bool = True) -> Iterator[dict]:
+        """An endless stream of shuffled batches (deterministic for a given ``rng`` state)."""
+        n = len(self.samples)
+        while True:
+            if n < batch_size:  # fewer samples than one batch: draw with replacement
+                chunks = [rng.integers(0, n, batch_size)]
+            else:  # an epoch of full batches, the remainder dropped
+                order = rng.permutation(n)
+                chunks = [order[i:i + batch_size] for i in range(0, n - batch_size + 1, batch_size)]
+            for idx in chunks:
+                yield collate([self.sample(int(i), rng if augment else None) for i in idx], self.spec)
+
+
+def collate(samples: Sequence[dict], spec: LabelSpec) -> dict:
+    """Stack samples into the batch layout of the module docstring."""
+    k_max = max(len(s["rc"]) for s in samples)
+    b = len(samples)
+
+    def padded(key: str, dtype, width: int | None = None) -> np.ndarray:
+        out = np.zeros((b, k_max) + ((width,) if width else ()), dtype)
+        for i, s in enumerate(samples):
+            out[i, : len(s[key])] = s[key]
+        return out
+
+    rp = spec.roll_pitch_to_bin
+    return {
+        "color": torch.from_numpy(np.stack([s["color"] for s in samples])),
+        "height": torch.from_numpy(np.stack([s["height"] for s in samples]).astype(np.float32)),
+        "instruction": [s["instruction"] for s in samples],
+        "kp_rc": torch.from_numpy(padded("rc", np.int64, 2)),
+        "kp_yaw_bin": torch.from_numpy(yaw_to_bin(padded("yaw", np.float64), spec.n_rotations)),
+        "kp_z": torch.from_numpy(padded("z", np.float32)),
+        "kp_roll_bin": torch.from_numpy(rp(padded("roll", np.float64))),
+        "kp_pitch_bin": torch.from_numpy(rp(padded("pitch", np.float64))),
+        "kp_gripper": torch.from_numpy(padded("gripper", np.float32)),
+        "n_keypoints": torch.tensor([len(s["rc"]) for s in samples], dtype=torch.int64),
+    }

@@ -1,0 +1,183 @@
+"""Policy evaluation in the simulator (the code behind scripts/eval.py).
+
+Observe -> fuse -> predict keypoints -> execute with the oracle's executor, on a split's seeds.
+Score per episode = final partial credit x 100 (CLIPort's 0-100 scale). One JSON per
+(task, split, agent, n_demos, checkpoint) goes to ``<run_dir>/results/``.
+
+CLIPort's protocol: ``split=val checkpoint=all`` scores every saved checkpoint, then
+``split=test checkpoint=best`` evaluates the checkpoint with the best mean val score.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from cliport6d.data.labels import LabelSpec
+from cliport6d.models import CheckpointError, load_checkpoint
+from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
+from cliport6d.rollout import run_episode
+from cliport6d.sim.robot import Executor
+from cliport6d.task import episode_seed, expand_tasks, make_task
+from cliport6d.train import checkpoint_dir
+
+
+def resolve_checkpoints(which: str, run_dir: Path, tasks: list[str], split: str) -> list[Path]:
+    """``last`` | ``best`` | ``all`` | a path -> checkpoint files (clear errors when absent)."""
+    ckdir = checkpoint_dir(run_dir)
+    if which == "all":
+        found = sorted(ckdir.glob("step*.pt"))
+        if not found:
+            raise CheckpointError(f"no checkpoints in {ckdir}; train first (scripts/train.py run_dir={run_dir})")
+        return found
+    if which == "last":
+        return [_existing(ckdir / "last.pt")]
+    if which == "best":
+        return [best_checkpoint(run_dir, tasks)]
+    return [_existing(Path(which))]
+
+
+def _existing(p: Path) -> Path:
+    if not p.is_file():
+        raise CheckpointError(f"checkpoint {p} does not exist")
+    return p
+
+
+def best_checkpoint(run_dir: Path, tasks: list[str]) -> Path:
+    """The checkpoint with the highest mean val score over ``tasks`` (later step wins ties)."""
+    scores: dict[str, list[float]] = collections.defaultdict(list)
+    for f in (run_dir / "results").glob("*-val-*.json"):
+        r = json.loads(f.read_text())
+        if r["task"] in tasks and r["agent"] == "model" and not r["privileged"]:
+            scores[r["checkpoint"]].append(r["summary"]["mean_score"])
+    complete = {c: np.mean(v) for c, v in scores.items() if len(v) == len(tasks)}
+    if not complete:
+        raise CheckpointError(f"no val results for {tasks} in {run_dir / 'results'}; run scripts/eval.py split=val checkpoint=all first")
+    best = max(complete, key=lambda c: (complete[c], c))
+    return _existing(checkpoint_dir(run_dir) / best)
+
+
+def _result_name(task: str, split: str, agent: str, n_demos: int | None, ckpt: str) -> str:
+    tag = f"n{n_demos}" if n_demos is not None else "n-"
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{task}-{split}-{agent}-{tag}-{ckpt}") + ".json"
+
+
+def evaluate(cfg: DictConfig) -> list[Path]:
+    """Run ``cfg`` (configs/eval.yaml); returns the result JSON paths."""
+    import torch
+
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    tasks = expand_tasks(cfg.task)
+    run = Path(cfg.run_dir)
+    out_dir = run / "results"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    mode = OmegaConf.to_container(cfg.mode, resolve=True)
+    if cfg.agent == "model":
+        # The eval's mode must be the one the model was trained with (an error names the difference).
+        agents = [(p, load_checkpoint(p, mode_cfg=mode)) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split)]
+    elif cfg.agent in ("random", "oracle"):
+        agents = [(None, None)]
+    else:
+        raise ValueError(f"unknown agent '{cfg.agent}'; expected model, random or oracle")
+    camera = OmegaConf.to_container(cfg.camera, resolve=True)
+    for ckpt_path, ck in agents:
+        spec = LabelSpec.from_config(mode)
+        for task in tasks:
+            env = make_task(task, split=cfg.split, camera=camera)
+            env.reset(seed=0)
+            executor = Executor(env)
+            if ck is not None:
+                policy = ModelPolicy(ck.model, spec, mode, privileged_keypoint_count=bool(cfg.privileged_keypoint_count),
+                                     privileged_gripper=bool(cfg.privileged_gripper))
+            elif cfg.agent == "random":
+                policy = RandomPolicy(spec, mode, seed=int(cfg.seed))
+            else:
+                policy = OraclePolicy()
+            ck_name = ckpt_path.name if ckpt_path is not None else "-"
+            n_demos = ck.extra.get("n_demos") if ck is not None else None
+            viz_dir = out_dir / "viz" / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name).removesuffix(".json")
+            episodes = []
+            for i in tqdm(range(int(cfg.n_episodes)), desc=f"{task} {cfg.split} {cfg.agent} {ck_name}"):
+                seed = episode_seed(cfg.split, i)
+                record = _Recorder(policy, viz_dir / f"episode{i:03d}", spec, cfg) if (cfg.save_viz or cfg.save_video) and i < int(cfg.viz_episodes) else None
+                res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and cfg.save_video)
+                if record is not None:
+                    record.finish(res, env)
+                reasons = res.failures
+                if not res.success and res.stopped == "max_steps":
+                    reasons = reasons + ["timeout"]
+                episodes.append({"seed": seed, "score": 100 * res.reward, "success": res.success, "steps": len(res.steps),
+                                 "stopped": res.stopped, "failures": reasons,
+                                 "instructions": sorted({s.instruction for s in res.steps})})
+            env.close()
+            scores = np.array([e["score"] for e in episodes])
+            summary = {
+                "n_episodes": len(episodes), "mean_score": float(scores.mean()),
+                "ci95": float(1.96 * scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
+                "success_rate": float(np.mean([e["success"] for e in episodes])),
+                "mean_steps": float(np.mean([e["steps"] for e in episodes])),
+                "failure_reasons": dict(collections.Counter(r.split(":")[0] for e in episodes for r in e["failures"])),
+            }
+            result = {"task": task, "split": cfg.split, "agent": cfg.agent,
+                      "model": ck.model_cfg.get("name", "model") if ck is not None else cfg.agent,
+                      "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
+                      "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
+                      "summary": summary, "episodes": episodes, "config": OmegaConf.to_container(cfg, resolve=True)}
+            path = out_dir / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text(json.dumps(result, indent=1))
+            os.replace(tmp, path)
+            written.append(path)
+            print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
+                  f"success {summary['success_rate']:.2f} -> {path}")
+    return written
+
+
+class _Recorder:
+    """Wraps a policy to save, per step, the pick heatmap and place volume over the colour map,
+    and, at the end, a GIF of the front camera at each decision point."""
+
+    def __init__(self, policy, folder: Path, spec: LabelSpec, cfg: DictConfig):
+        self.policy, self.folder, self.spec, self.cfg = policy, folder, spec, cfg
+        self.privileged = policy.privileged
+        self.t = 0
+
+    def __call__(self, topdown, instruction, env):
+        from cliport6d import viz
+
+        action = self.policy(topdown, instruction, env)
+        pred = getattr(self.policy, "last_prediction", None)
+        if self.cfg.save_viz and action is not None:
+            rcs = [self.spec.heightmap.world_to_pixel(kp.position) for kp in action]
+            img = viz.draw_keypoints(topdown.color, rcs, [kp.euler[2] for kp in action], radius=2)
+            viz.save_png(self.folder / f"step{self.t:02d}_action.png", img, scale=3)
+            if pred is not None:
+                viz.save_png(self.folder / f"step{self.t:02d}_pick_heatmap.png",
+                             viz.overlay_heatmap(topdown.color, pred.attention[0].float().cpu().numpy()), scale=3)
+                for k, vol in enumerate(pred.transport):
+                    place = vol[0].float().cpu().numpy().max(0)  # argmax over rotations
+                    viz.save_png(self.folder / f"step{self.t:02d}_place{k + 1}_heatmap.png",
+                                 viz.overlay_heatmap(topdown.color, place), scale=3)
+            (self.folder / f"step{self.t:02d}_instruction.txt").write_text(instruction + "\n")
+        self.t += 1
+        return action
+
+    def finish(self, res, env) -> None:
+        if not self.cfg.save_video:
+            return
+        import imageio.v2 as imageio
+
+        cam = str(self.cfg.video_camera)
+        frames = [s.observation[cam].rgb for s in res.steps if s.observation is not None]
+        frames.append(env.unwrapped.capture()[cam].rgb)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        imageio.mimsave(self.folder / "rollout.gif", frames, duration=0.8, loop=0)

@@ -1,0 +1,131 @@
+"""Policies: the learned model (heatmaps -> keypoints), and the random and oracle baselines.
+
+Every policy is called as ``policy(topdown, instruction, env) -> KeypointSequence | None`` by
+:func:`cliport6d.rollout.run_episode`, and its action runs through the same executor as the oracle's.
+Only the oracle and options named ``privileged_*`` read simulator state; they are off by default.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+
+from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
+from cliport6d.data.labels import LabelSpec
+from cliport6d.perception import TopDown
+
+
+@dataclass(frozen=True)
+class PlanarPrimitive:
+    """How planar mode turns (cell, yaw) pairs into Panda keypoints, with z from the heightmap.
+
+    pick: ``pick_depth`` metres below the highest point around the cell (fingers need depth to
+    grasp; the window tolerates sparse cells); place: ``place_clearance`` above the surface there.
+    """
+
+    pick_depth: float = 0.02
+    place_clearance: float = 0.05
+    min_z: float = 0.01
+    window: int = 1
+
+    @classmethod
+    def from_mode(cls, mode: dict) -> "PlanarPrimitive":
+        return cls(**{k: float(mode[k]) if k != "window" else int(mode[k]) for k in ("pick_depth", "place_clearance", "min_z", "window") if k in mode})
+
+    def surface(self, height: np.ndarray, rc: tuple[int, int]) -> float:
+        r, c = rc
+        w = self.window
+        return float(height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1].max())
+
+
+class ModelPolicy:
+    """A trained :class:`~cliport6d.models.CLIPort6D` as a policy.
+
+    Args:
+        privileged_keypoint_count: VLMbench's protocol: cut the predicted sequence to the oracle's
+            keypoint count instead of the learned stop (reads the oracle: privileged).
+        privileged_gripper: take gripper states from the oracle's action (privileged).
+    """
+
+    def __init__(self, model, spec: LabelSpec, mode: dict, privileged_keypoint_count: bool = False,
+                 privileged_gripper: bool = False):
+        self.model = model.eval()
+        self.spec = spec
+        self.primitive = PlanarPrimitive.from_mode(mode)
+        self.privileged_keypoint_count = privileged_keypoint_count
+        self.privileged_gripper = privileged_gripper
+        self.last_prediction = None
+
+    @property
+    def privileged(self) -> bool:
+        return self.privileged_keypoint_count or self.privileged_gripper
+
+    def __call__(self, topdown: TopDown, instruction: str, env: Any) -> KeypointSequence:
+        pred = self.model.predict(torch.from_numpy(topdown.color[None]), torch.from_numpy(topdown.height[None]), [instruction])
+        self.last_prediction = pred
+        kps = pred.keypoints[0]
+        oracle = env.unwrapped.oracle() if self.privileged else None
+        if self.privileged_keypoint_count and oracle is not None:
+            kps = kps[: len(oracle)]
+        out = []
+        for k, p in enumerate(kps):
+            if self.spec.sixdof:
+                grip = p.gripper if p.gripper is not None else GRIPPER_OPEN
+                if self.privileged_gripper and oracle is not None and k < len(oracle):
+                    grip = oracle[k].gripper
+                out.append(Keypoint.from_euler(p.position, p.euler, gripper=float(grip >= 0.5)))
+            else:
+                # CLIPort's primitive: grasp at the first keypoint, release at the second.
+                surface = self.primitive.surface(topdown.height, (p.row, p.col))
+                z = surface - self.primitive.pick_depth if k == 0 else surface + self.primitive.place_clearance
+                pos = self.spec.heightmap.pixel_to_world(np.array([p.row, p.col]), height=max(z, self.primitive.min_z))
+                out.append(Keypoint.from_euler(pos, (0.0, 0.0, p.yaw), gripper=GRIPPER_CLOSED if k == 0 else GRIPPER_OPEN,
+                                               approach=self.spec.approach, retreat=self.spec.approach))
+        return KeypointSequence(tuple(out))
+
+
+class RandomPolicy:
+    """Baseline: pick a random occupied cell (height > ``min_height``), place at a random cell,
+    random yaws; 6-DoF adds random roll / pitch bins, z and gripper states, and a random length."""
+
+    def __init__(self, spec: LabelSpec, mode: dict, seed: int = 0, min_height: float = 0.01):
+        self.spec = spec
+        self.primitive = PlanarPrimitive.from_mode(mode)
+        self.rng = np.random.default_rng(seed)
+        self.min_height = min_height
+        self.privileged = False
+        self.last_prediction = None
+
+    def __call__(self, topdown: TopDown, instruction: str, env: Any) -> KeypointSequence:
+        h, w = self.spec.heightmap.shape
+        occupied = np.argwhere(topdown.height > self.min_height)
+        n = 2 if not self.spec.sixdof else int(self.rng.integers(2, self.spec.max_keypoints + 1))
+        out = []
+        for k in range(n):
+            rc = occupied[self.rng.integers(len(occupied))] if (k == 0 and len(occupied)) else self.rng.integers([0, 0], [h, w])
+            yaw = float(self.rng.uniform(-np.pi, np.pi))
+            surface = self.primitive.surface(topdown.height, tuple(rc))
+            if self.spec.sixdof:
+                z = float(self.rng.uniform(0.0, min(0.4, self.spec.heightmap.z_range)))
+                rp = self.spec.bin_to_roll_pitch(self.rng.integers(0, self.spec.roll_pitch_bins, 2))
+                out.append(Keypoint.from_euler(self.spec.heightmap.pixel_to_world(rc, height=max(z, surface)),
+                                               (rp[0], rp[1], yaw), gripper=float(self.rng.random() < 0.5)))
+            else:
+                z = surface - self.primitive.pick_depth if k == 0 else surface + self.primitive.place_clearance
+                out.append(Keypoint.from_euler(self.spec.heightmap.pixel_to_world(rc, height=max(z, self.primitive.min_z)),
+                                               (0.0, 0.0, yaw), gripper=GRIPPER_CLOSED if k == 0 else GRIPPER_OPEN,
+                                               approach=self.spec.approach, retreat=self.spec.approach))
+        return KeypointSequence(tuple(out))
+
+
+class OraclePolicy:
+    """The task's scripted expert (privileged by construction: the reference upper bound)."""
+
+    privileged = True
+    last_prediction = None
+
+    def __call__(self, topdown: TopDown, instruction: str, env: Any) -> KeypointSequence | None:
+        return env.unwrapped.oracle()

@@ -1,0 +1,82 @@
+"""Result JSONs -> ``report.md`` and ``report.csv``: a table shaped like CLIPort's Appendix D.
+
+Rows are agents (model variants, baselines); columns are task x demo count; a cell is the mean
+score (0-100) with its 95% confidence interval. Rows that used privileged information at test time
+are marked. Only the checkpoint each row was reported with is shown (test split by default).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Iterable
+
+
+def load_results(folders: Iterable[str | Path], split: str) -> list[dict]:
+    rows = []
+    for d in folders:
+        for f in sorted(Path(d).rglob("*.json")):
+            try:
+                r = json.loads(f.read_text())
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{f}: not a readable result file ({e})") from e
+            if isinstance(r, dict) and "summary" in r and r.get("split") == split:
+                r["_file"] = str(f)
+                rows.append(r)
+    return rows
+
+
+def _row_name(r: dict) -> str:
+    name = r["model"] if r["agent"] == "model" else r["agent"]
+    return name + (" (privileged)" if r["privileged"] else "")
+
+
+def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test") -> Path:
+    """Gather results under ``folders`` into ``out_dir/report.md`` and ``report.csv``."""
+    folders = list(folders)
+    results = load_results(folders, split)
+    if not results:
+        raise FileNotFoundError(f"no {split} result JSONs under {[str(f) for f in folders]}; run scripts/eval.py split={split} first")
+    cols = sorted({(r["task"], r["n_demos"]) for r in results}, key=lambda c: (c[0], -1 if c[1] is None else c[1]))
+    rows = sorted({_row_name(r) for r in results}, key=lambda n: (n.startswith(("random", "oracle")), n))
+    cell: dict[tuple, dict] = {}
+    for r in results:
+        for c in cols:
+            # baselines (no demos) fill every demo-count column of their task
+            if r["task"] == c[0] and (r["n_demos"] == c[1] or r["n_demos"] is None):
+                key = (_row_name(r), c)
+                if key not in cell or (r.get("step") or 0) > (cell[key].get("step") or 0):
+                    cell[key] = r
+    cols = [c for c in cols if c[1] is not None] or cols
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    header = [f"{t} ({n} demos)" if n is not None else t for t, n in cols]
+    md = [f"# Results ({split} split)", "",
+          "Mean score (0-100, CLIPort's partial-credit scale) +- 95% confidence interval over episodes; "
+          "success rate in brackets. Rows marked (privileged) read simulator state at test time.", "",
+          "| agent | " + " | ".join(header) + " |", "|---|" + "---|" * len(cols)]
+    csv_rows = [["agent", "task", "n_demos", "mean_score", "ci95", "success_rate", "n_episodes", "checkpoint", "file"]]
+    for name in rows:
+        cells = []
+        for c in cols:
+            r = cell.get((name, c))
+            if r is None:
+                cells.append("-")
+                continue
+            s = r["summary"]
+            cells.append(f"{s['mean_score']:.1f} +- {s['ci95']:.1f} ({100 * s['success_rate']:.0f}%)")
+            csv_rows.append([name, c[0], c[1], f"{s['mean_score']:.2f}", f"{s['ci95']:.2f}", f"{s['success_rate']:.3f}",
+                             s["n_episodes"], r["checkpoint"], r["_file"]])
+        md.append(f"| {name} | " + " | ".join(cells) + " |")
+    md += ["", "Episodes per cell: " + ", ".join(sorted({str(r['summary']['n_episodes']) for r in results})) + ".",
+           "Sources: " + ", ".join(sorted({str(Path(r['_file']).parent) for r in results})) + "."]
+    md_path = out / "report.md"
+    tmp = out / ".report.md.tmp"
+    tmp.write_text("\n".join(md) + "\n")
+    os.replace(tmp, md_path)
+    with open(out / ".report.csv.tmp", "w", newline="") as f:
+        csv.writer(f).writerows(csv_rows)
+    os.replace(out / ".report.csv.tmp", out / "report.csv")
+    return md_path

@@ -1,0 +1,186 @@
+"""Behaviour cloning of the two-stream model on demonstration files (the code behind scripts/train.py).
+
+Each step's batch and augmentation come from ``np.random.default_rng([seed, step, rank])``, so a run
+is reproducible and ``resume=true`` continues exactly: the checkpoint holds the model, optimiser,
+scheduler and step, and nothing else carries state from one step to the next.
+
+Under ``torchrun --nproc_per_node=N`` the same code trains with torch DDP (one process per rank,
+gradients all-reduced); run plainly it is one process.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from cliport6d.data.dataset import DemoDataset
+from cliport6d.data.labels import LabelSpec
+from cliport6d.models import build_model, load_checkpoint, save_checkpoint
+from cliport6d.task import expand_tasks
+
+
+class _LossModule(torch.nn.Module):
+    """DDP needs gradients to come out of forward(); this makes forward the model's loss."""
+
+    def __init__(self, model: torch.nn.Module):
+        super().__init__()
+        self.model = model
+
+    def forward(self, batch: dict) -> tuple[torch.Tensor, dict]:
+        return self.model.loss(batch)
+
+
+def _dist() -> tuple[int, int]:
+    """(rank, world size); initialises the process group under torchrun."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
+
+
+def make_scheduler(opt: torch.optim.Optimizer, cfg: DictConfig) -> torch.optim.lr_scheduler.LambdaLR:
+    warm, total = int(cfg.optim.warmup_steps), int(cfg.steps)
+
+    def factor(step: int) -> float:
+        if step < warm:
+            return (step + 1) / warm
+        if cfg.optim.schedule == "cosine":
+            return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warm) / max(1, total - warm))))
+        return 1.0
+
+    return torch.optim.lr_scheduler.LambdaLR(opt, factor)
+
+
+def checkpoint_dir(run_dir: str | Path) -> Path:
+    return Path(run_dir) / "checkpoints"
+
+
+def _to_device(batch: dict, device: torch.device) -> dict:
+    return {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+
+
+@torch.no_grad()
+def validation_loss(model: torch.nn.Module, data: DemoDataset, batch_size: int, device: torch.device) -> dict[str, float]:
+    """Mean losses over every val sample, without augmentation."""
+    from cliport6d.data.dataset import collate
+
+    sums: dict[str, float] = {}
+    n = 0
+    for start in range(0, len(data), batch_size):
+        samples = [data.sample(i) for i in range(start, min(len(data), start + batch_size))]
+        total, parts = model.loss(_to_device(collate(samples, data.spec), device))
+        for k, v in {"total": total, **parts}.items():
+            sums[k] = sums.get(k, 0.0) + float(v) * len(samples)
+        n += len(samples)
+    return {k: v / n for k, v in sums.items()}
+
+
+def train(cfg: DictConfig) -> Path:
+    """Train per ``cfg`` (configs/train.yaml); returns the run folder."""
+    rank, world = _dist()
+    device = torch.device(cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
+    if device.type == "cuda" and world > 1:
+        device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    if cfg.threads:
+        torch.set_num_threads(int(cfg.threads))
+    run = Path(cfg.run_dir)
+    ckdir = checkpoint_dir(run)
+    tasks = expand_tasks(cfg.task)
+    mode = OmegaConf.to_container(cfg.mode, resolve=True)
+    spec = LabelSpec.from_config(mode)
+    data = DemoDataset(cfg.data_dir, tasks, "train", int(cfg.n_demos), spec)
+    val = DemoDataset(cfg.data_dir, tasks, "val", int(cfg.n_val_demos), spec) if cfg.val_every > 0 else None
+
+    torch.manual_seed(int(cfg.seed))
+    start = 0
+    last = ckdir / "last.pt"
+    if cfg.resume and last.exists():
+        ck = load_checkpoint(last, cfg.model, mode, map_location=device)
+        model = ck.model
+        start = int(ck.extra["step"])
+    else:
+        if cfg.resume:
+            print(f"resume=true but {last} does not exist: starting from step 0")
+        model = build_model(cfg.model, mode).to(device)
+        ck = None
+    params = list(model.trainable_parameters())
+    opt = torch.optim.AdamW(params, lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay))
+    sched = make_scheduler(opt, cfg)
+    if ck is not None:
+        opt.load_state_dict(ck.extra["optimizer"])
+        sched.load_state_dict(ck.extra["scheduler"])
+    net: torch.nn.Module = _LossModule(model)
+    if world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
+
+    writer = None
+    if rank == 0:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(run / "tb"))
+    metrics_path = run / "metrics.jsonl"
+
+    def save(step: int, val_losses: dict | None) -> None:
+        extra = {"step": step, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "val": val_losses,
+                 "tasks": tasks, "n_demos": int(cfg.n_demos), "config": OmegaConf.to_container(cfg, resolve=True)}
+        save_checkpoint(ckdir / f"step{step:07d}.pt", model, extra)
+        save_checkpoint(last, model, extra)
+
+    model.train()
+    bar = tqdm(range(start, int(cfg.steps)), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
+    t_last = time.perf_counter()
+    for step in bar:
+        rng = np.random.default_rng([int(cfg.seed), step, rank])
+        torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
+        batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment))), device)
+        total, parts = net(batch)
+        opt.zero_grad(set_to_none=True)
+        total.backward()
+        if cfg.optim.grad_clip:
+            torch.nn.utils.clip_grad_norm_(params, float(cfg.optim.grad_clip))
+        opt.step()
+        sched.step()
+        done = step + 1
+        if rank != 0:
+            continue
+        if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
+            now = time.perf_counter()
+            rate = int(cfg.log_every) / max(now - t_last, 1e-9)
+            t_last = now
+            logs = {"step": done, "loss": float(total), "lr": sched.get_last_lr()[0], "steps_per_s": rate,
+                    **{f"loss/{k}": float(v) for k, v in parts.items()}}
+            for k, v in logs.items():
+                if k != "step":
+                    writer.add_scalar(f"train/{k}", v, done)
+            _append_jsonl(metrics_path, logs)
+            bar.set_postfix(loss=f"{float(total):.3f}", it_s=f"{rate:.2f}")
+        val_losses = None
+        if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
+            val_losses = validation_loss(model, val, int(cfg.batch_size), device)
+            model.train()
+            for k, v in val_losses.items():
+                writer.add_scalar(f"val/{k}", v, done)
+            _append_jsonl(metrics_path, {"step": done, **{f"val/{k}": v for k, v in val_losses.items()}})
+        if done % int(cfg.save_every) == 0 or done == int(cfg.steps):
+            save(done, val_losses)
+    if writer is not None:
+        writer.close()
+    if world > 1:
+        torch.distributed.destroy_process_group()
+    return run
+
+
+def _append_jsonl(path: Path, row: dict[str, Any]) -> None:
+    with open(path, "a") as f:
+        f.write(json.dumps(row) + "\n")

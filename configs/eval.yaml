@@ -1,0 +1,27 @@
+# python scripts/eval.py task=NAME split=val|test checkpoint=PATH|best|all|last n_episodes=100 run_dir=RUN [agent=random|oracle]
+defaults:
+  - mode: planar      # used by agent=random / oracle; a model uses the mode it was trained with
+  - camera: five      # use the rig the demonstrations were made with
+  - _self_
+
+task: put-blocks-in-bowls-seen-colors
+split: test
+agent: model          # model | random | oracle
+checkpoint: best      # best (highest val score) | all | last | /path/to/checkpoint.pt
+n_episodes: 100
+run_dir: runs/${agent}
+seed: 0               # the random agent's seed
+threads: null
+save_viz: false       # pick heatmap and place volume PNGs for each step
+save_video: false     # GIF of the front camera at each decision point
+viz_episodes: 3       # how many episodes get pictures
+video_camera: front
+# VLMbench's protocol reads the oracle at test time; these are privileged and marked in reports.
+privileged_keypoint_count: false
+privileged_gripper: false
+
+hydra:
+  run:
+    dir: ${run_dir}/hydra/eval-${split}-${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

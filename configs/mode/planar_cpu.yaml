@@ -1,0 +1,9 @@
+# Planar mode at a CPU-sized grid: CLIPort's workspace at half the resolution (160 x 80 cells of
+# 6.25 mm). Used by the quickstart and the README's learning experiment on a 2-core machine.
+defaults:
+  - planar
+  - _self_
+name: planar_cpu
+heightmap:
+  bounds: [[-0.365, 0.135], [-0.5, 0.5], [0.0, 0.3]]
+  pixel_size: 0.00625

@@ -1,0 +1,33 @@
+# python scripts/train.py task=NAME|[a,b]|GROUP model=cliport mode=planar n_demos=10 steps=1000 data_dir=DIR run_dir=RUN
+defaults:
+  - mode: planar
+  - model: cliport
+  - _self_
+
+task: put-blocks-in-bowls-seen-colors
+n_demos: 10
+n_val_demos: 5        # val-split episodes for the validation loss
+data_dir: data
+run_dir: runs/${model.name}-n${n_demos}
+steps: 1000
+batch_size: 1
+augment: true         # SE(2) rotation + translation of maps and labels (CLIPort)
+seed: 0
+resume: false         # continue exactly from run_dir/checkpoints/last.pt
+log_every: 10
+val_every: 100        # 0 disables validation
+save_every: 100
+device: auto          # auto | cpu | cuda
+threads: null         # torch CPU threads (null: torch's default)
+optim:
+  lr: 1.0e-4          # CLIPort's learning rate
+  weight_decay: 0.0
+  schedule: constant  # constant | cosine
+  warmup_steps: 0
+  grad_clip: null
+
+hydra:
+  run:
+    dir: ${run_dir}
+  job:
+    chdir: false

@@ -1,0 +1,89 @@
+"""SE(2) augmentation keeps labels on the same physical poses."""
+
+import cv2
+import numpy as np
+import pytest
+
+from cliport6d.data.augment import SE2, augment_sample, sample_se2
+from cliport6d.data.dataset import collate
+from cliport6d.data.labels import LabelSpec
+from cliport6d.geometry import HeightmapSpec, euler_to_matrix, yaw_to_bin
+
+SPEC = HeightmapSpec(((-0.365, 0.135), (-0.5, 0.5), (0.0, 0.3)), 0.00625)  # 160 x 80
+
+
+def bar_sample(rc, yaw, length=24, width=6, height=0.04):
+    """A map with one bar whose long axis has angle ``yaw`` (in the (col=x, row=y) frame), labelled at its centre."""
+    h, w = SPEC.shape
+    hm = np.zeros((h, w), np.float32)
+    box = cv2.boxPoints(((float(rc[1]), float(rc[0])), (length, width), np.degrees(yaw)))
+    cv2.fillPoly(hm, [np.round(box).astype(np.int32)], height)
+    color = np.zeros((h, w, 3), np.uint8)
+    color[hm > 0] = (200, 30, 30)
+    pos = SPEC.pixel_to_world(np.array([rc]), height=0.02)
+    return {"color": color, "height": hm, "valid": np.ones((h, w), bool), "rc": np.array([rc]),
+            "yaw": np.array([yaw], np.float32), "z": np.array([0.02], np.float32), "roll": np.array([0.3], np.float32),
+            "pitch": np.array([-0.4], np.float32), "gripper": np.array([1.0], np.float32), "position": pos.astype(np.float32),
+            "instruction": "x"}
+
+
+def bar_axis(hm):
+    rows, cols = np.nonzero(hm > 0)
+    pts = np.stack([cols, rows], -1).astype(np.float64)
+    pts -= pts.mean(0)
+    evals, evecs = np.linalg.eigh(pts.T @ pts)
+    v = evecs[:, -1]
+    return np.arctan2(v[1], v[0])
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_labels_follow_the_map(seed):
+    rng = np.random.default_rng(seed)
+    s = bar_sample((80, 40), yaw=0.3)
+    a = augment_sample(s, SPEC, rng)
+    (r, c), = a["rc"]
+    # the label still sits on the bar, and the bar's axis turned by the label's yaw change
+    assert a["height"][r, c] == pytest.approx(0.04)
+    theta = a["se2"][0]
+    d = (bar_axis(a["height"]) - (0.3 + theta)) % np.pi
+    assert min(d, np.pi - d) < 0.08
+    assert (a["yaw"][0] - (0.3 + theta) + np.pi) % (2 * np.pi) - np.pi == pytest.approx(0, abs=1e-5)
+    # world positions move with the map: they fall in the new label cell
+    assert np.abs(SPEC.world_to_pixel(a["position"][0]) - a["rc"][0]).max() <= 1
+    assert a["position"][0, 2] == pytest.approx(s["position"][0, 2])
+
+
+def test_six_dof_orientation_is_rotated_with_the_map():
+    rng = np.random.default_rng(3)
+    s = bar_sample((80, 40), yaw=1.1)
+    a = augment_sample(s, SPEC, rng)
+    theta = a["se2"][0]
+    rz = euler_to_matrix([0.0, 0.0, theta])
+    before = euler_to_matrix([s["roll"][0], s["pitch"][0], s["yaw"][0]])
+    after = euler_to_matrix([a["roll"][0], a["pitch"][0], a["yaw"][0]])
+    np.testing.assert_allclose(after, rz @ before, atol=1e-5)
+
+
+def test_identity_when_no_transform_keeps_labels_inside():
+    rc = np.array([[0, 0], [159, 79]])  # opposite corners: only near-identity transforms keep both
+    t = sample_se2(np.random.default_rng(0), rc, SPEC.shape, tries=5)
+    new = t.apply_rc(rc, SPEC.shape)
+    assert np.all((new >= 0) & (new < np.array(SPEC.shape)))
+
+
+def test_rotation_by_quarter_turn_moves_cells_as_expected():
+    t = SE2(np.pi / 2, (0.0, 0.0))
+    shape = (10, 10)
+    # about the centre (4.5, 4.5): (col, row) = (9, 4.5 +- 0.5) -> (4.5, 9)
+    new = t.apply_rc(np.array([[4, 9]]), shape)
+    assert new.tolist() == [[9, 5]]
+
+
+def test_collate_pads_and_bins():
+    spec = LabelSpec(SPEC, n_rotations=36, roll_pitch_bins=36, max_keypoints=4, sixdof=True)
+    a, b = bar_sample((80, 40), 0.0), bar_sample((20, 10), np.pi / 2)
+    b = {**b, **{k: np.concatenate([b[k], b[k]]) for k in ("rc", "yaw", "z", "roll", "pitch", "gripper", "position")}}
+    batch = collate([a, b], spec)
+    assert batch["kp_rc"].shape == (2, 2, 2) and batch["n_keypoints"].tolist() == [1, 2]
+    assert batch["kp_yaw_bin"][1].tolist() == [9, 9] and batch["kp_yaw_bin"][0, 0] == 0
+    assert batch["kp_roll_bin"][0, 0] == yaw_to_bin(0.3, 36) and batch["color"].dtype.is_floating_point is False
