@@ -138,7 +138,10 @@ def train(cfg: DictConfig) -> Path:
         save_checkpoint(last, model, extra)
 
     model.train()
-    bar = tqdm(range(start, int(cfg.steps)), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
+    # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
+    # that each fit a time limit; resume=true continues it on the same schedule.
+    end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
+    bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
     t_last = time.perf_counter()
     for step in bar:
         rng = np.random.default_rng([int(cfg.seed), step, rank])
@@ -172,7 +175,7 @@ def train(cfg: DictConfig) -> Path:
             for k, v in val_losses.items():
                 writer.add_scalar(f"val/{k}", v, done)
             _append_jsonl(metrics_path, {"step": done, **{f"val/{k}": v for k, v in val_losses.items()}})
-        if done % int(cfg.save_every) == 0 or done == int(cfg.steps):
+        if done % int(cfg.save_every) == 0 or done == end:
             save(done, val_losses)
     if writer is not None:
         writer.close()

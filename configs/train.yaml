@@ -14,6 +14,7 @@ batch_size: 1
 augment: true         # SE(2) rotation + translation of maps and labels (CLIPort)
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
+stop_at: null         # end this process after this step (split a run into time-limited jobs)
 log_every: 10
 val_every: 100        # 0 disables validation
 save_every: 100
