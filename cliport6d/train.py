@@ -142,7 +142,7 @@ def train(cfg: DictConfig) -> Path:
     # that each fit a time limit; resume=true continues it on the same schedule.
     end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
     bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
-    t_last = time.perf_counter()
+    t_last = t_start = time.perf_counter()
     for step in bar:
         rng = np.random.default_rng([int(cfg.seed), step, rank])
         torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
@@ -175,8 +175,12 @@ def train(cfg: DictConfig) -> Path:
             for k, v in val_losses.items():
                 writer.add_scalar(f"val/{k}", v, done)
             _append_jsonl(metrics_path, {"step": done, **{f"val/{k}": v for k, v in val_losses.items()}})
-        if done % int(cfg.save_every) == 0 or done == end:
+        out_of_time = cfg.time_limit_min is not None and time.perf_counter() - t_start > 60 * float(cfg.time_limit_min)
+        if done % int(cfg.save_every) == 0 or done == end or out_of_time:
             save(done, val_losses)
+        if out_of_time:
+            print(f"time_limit_min={cfg.time_limit_min} reached after step {done}; resume=true continues")
+            break
     if writer is not None:
         writer.close()
     if world > 1:

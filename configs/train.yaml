@@ -15,6 +15,7 @@ augment: true         # SE(2) rotation + translation of maps and labels (CLIPort
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
 stop_at: null         # end this process after this step (split a run into time-limited jobs)
+time_limit_min: null  # or after this many minutes of training (a checkpoint is written)
 log_every: 10
 val_every: 100        # 0 disables validation
 save_every: 100

@@ -1,5 +1,6 @@
 # Planar mode at a CPU-sized grid: CLIPort's workspace at half the resolution (160 x 80 cells of
-# 6.25 mm). Used by the quickstart and the README's learning experiment on a 2-core machine.
+# 6.25 mm) and 12 rotations (30 deg) instead of 36, for the README's learning experiment on a
+# 2-core machine.
 defaults:
   - planar
   - _self_
@@ -7,3 +8,4 @@ name: planar_cpu
 heightmap:
   bounds: [[-0.365, 0.135], [-0.5, 0.5], [0.0, 0.3]]
   pixel_size: 0.00625
+n_rotations: 12
