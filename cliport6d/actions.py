@@ -31,6 +31,13 @@ class Keypoint:
     gripper: state to reach at this keypoint (``GRIPPER_CLOSED`` = 1 grasps, ``GRIPPER_OPEN`` = 0 releases);
     approach: metres above the pose (along world z) to reach first, then descend straight; 0 = go direct;
     retreat: metres to rise straight up after the gripper acts; 0 = stay.
+
+    Execution options (defaults reproduce the plain behaviour; demo labels do not store them, so an
+    oracle must not *need* them to succeed):
+    straight: reach this pose by a straight SE(3) (screw) motion only, never an RRT detour; for moves
+    while the gripper holds a handle or a cup (a detour would tear the drawer or spill);
+    speed: fraction in (0, 1] of the executor's joint speed for the move to this pose;
+    hold: seconds to stay at the pose before the gripper acts (e.g. while a tilted cup drains).
     """
 
     position: np.ndarray
@@ -38,6 +45,9 @@ class Keypoint:
     gripper: float = GRIPPER_OPEN
     approach: float = 0.0
     retreat: float = 0.0
+    straight: bool = False
+    speed: float = 1.0
+    hold: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position", np.asarray(self.position, dtype=np.float64).reshape(3))

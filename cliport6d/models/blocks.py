@@ -25,6 +25,17 @@ def make_norm(norm: str, channels: int) -> nn.Module:
     raise ValueError(f"unknown norm {norm!r}; expected one of {NORMS}")
 
 
+class Subsample(nn.Module):
+    """Every ``stride``-th row and column (what a 1x1 conv with that stride reads)."""
+
+    def __init__(self, stride: int) -> None:
+        super().__init__()
+        self.stride = stride
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x if self.stride == 1 else x[:, :, :: self.stride, :: self.stride]
+
+
 class Bottleneck(nn.Module):
     """1x1 -> 3x3 (stride) -> 1x1 with a residual; CLIPort's ``ConvBlock`` (``project=True``) or
     ``IdentityBlock`` (``project=False``, which needs ``in_ch == out_ch`` and stride 1)."""
@@ -39,8 +50,11 @@ class Bottleneck(nn.Module):
             nn.Conv2d(mid_ch, mid_ch, 3, stride=stride, padding=1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
             nn.Conv2d(mid_ch, out_ch, 1, bias=False), make_norm(norm, out_ch),
         )
+        # CLIPort's shortcut is a stride-2 1x1 conv; subsampling first and a stride-1 1x1 conv is the
+        # same map, and sidesteps a oneDNN crash (torch 2.14 CPU, channels_last, e.g. 8 -> 16
+        # channels) in the strided 1x1 conv's weight gradient.
         self.shortcut = (
-            nn.Sequential(nn.Conv2d(in_ch, out_ch, 1, stride=stride, bias=False), make_norm(norm, out_ch))
+            nn.Sequential(Subsample(stride), nn.Conv2d(in_ch, out_ch, 1, bias=False), make_norm(norm, out_ch))
             if project else nn.Identity()
         )
         self.final_relu = final_relu
@@ -70,6 +84,25 @@ class DoubleConv(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
+
+
+def init_weights(module: nn.Module) -> None:
+    """He-normal convolutions and zero-initialised residual branches, for every block in ``module``.
+
+    PyTorch's default conv init (kaiming-uniform with a = sqrt(5)) shrinks activations ~2.4x per
+    level: without normalisation (CLIPort's default) a fresh 40-layer stream outputs ~1e-5 and
+    training sits on a plateau. With the last conv of each residual branch at zero, every block
+    starts as its shortcut, so the signal keeps its scale through the whole stream (Goyal et al.
+    2017, torchvision's ``zero_init_residual``).
+    """
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d):
+            nn.init.kaiming_normal_(m.weight, mode="fan_in", nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    for m in module.modules():
+        if isinstance(m, Bottleneck):
+            nn.init.zeros_(m.body[-2].weight)
 
 
 def resize_to(x: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:

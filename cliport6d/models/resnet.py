@@ -16,7 +16,7 @@ from typing import Sequence
 import torch
 import torch.nn as nn
 
-from cliport6d.models.blocks import Bottleneck, make_norm, resize_to, stage
+from cliport6d.models.blocks import Bottleneck, init_weights, make_norm, resize_to, stage
 
 
 def level_sizes(size: tuple[int, int], n_levels: int) -> list[tuple[int, int]]:
@@ -60,6 +60,7 @@ class SpatialStream(nn.Module):
         )
         self.lateral_channels: list[int] = chans
         self.n_levels = len(widths)
+        init_weights(self)
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         sizes = level_sizes(tuple(x.shape[-2:]), self.n_levels)

@@ -1,12 +1,21 @@
 """Execute a :class:`~cliport6d.actions.KeypointSequence` on the Panda with mplib motion planning.
 
 The one executor for oracles and learned policies alike. For each keypoint: reach the point
-``approach`` metres above it, descend, move the
-gripper to the keypoint's state, rise ``retreat`` metres; after the last keypoint return to the home
-pose so the next capture sees an unoccluded table. No camera renders during motion.
+``approach`` metres above it, descend, move the gripper to the keypoint's state, rise ``retreat``
+metres; after the last keypoint return to the home pose so the next capture sees an unoccluded
+table. No camera renders during motion.
 
-Environment collisions are not given to the planner: motions are straight approaches from above
-or transits at the approach height, which is where contact is intended (grasping, pushing a drawer).
+How a move is planned (``Executor._plan``): a turn about the tool axis alone (tilting a cup to
+pour) is the last joint alone; otherwise a screw motion (a straight line in SE(3), what approaches,
+pulls and pushes need), falling back to RRTConnect towards the inverse-kinematics solution nearest
+the current posture when the screw walk fails or wanders. A keypoint may ask for ``straight`` (the
+screw motion or nothing: no detour while holding a handle or a cup), a lower ``speed`` or a ``hold``.
+
+Collision checks are off only where contact is the point: the planner always checks the arm
+against itself and against the table (a slab just below its surface), and knows nothing of the
+objects on it, which the gripper is meant to touch (grasping a block or a cup, holding a drawer
+handle, pushing). Oracles therefore reach objects along collision-free straight lines of their own
+choosing (above, in front of a handle).
 """
 
 from __future__ import annotations
@@ -23,6 +32,25 @@ from cliport6d.sim.scene import HOME_QPOS
 _GRIP_CMD = {True: -1.0, False: 1.0}
 # Finger opening (sum of both finger joints, metres) below which a closed gripper holds nothing.
 EMPTY_GRASP_WIDTH = 0.004
+# The planner's table slab top, metres below the table surface.
+TABLE_CLEARANCE = 0.005
+# How much each arm joint counts when choosing the IK solution nearest the current posture.
+_IK_JOINT_WEIGHTS = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.5])
+# Postures the IK also starts from: home; the two wrist families of a horizontal side grasp (elbow
+# up, wrist turned either way); a top-down grasp in front of the robot.
+_IK_CANONICAL_SEEDS = (
+    np.array(HOME_QPOS[:7]),
+    np.array([0.0, 0.4, -0.3, -2.5, 2.2, 1.5, 0.9]),
+    np.array([0.0, 0.4, 0.3, -2.5, -2.2, 1.5, 0.5]),
+    np.array([0.0, 0.2, 0.0, -2.0, 0.0, 2.2, 0.785]),
+)
+# Speed-up of the last joint's velocity / acceleration limits for turns about the tool axis.
+_ROLL_SPEEDUP = 2.5
+# A screw motion that swings the tool axis by less than this (radians) is taken without the IK check.
+_SCREW_TRUST_TURN = np.deg2rad(30.0)
+# A screw motion whose end posture is farther than this (radians, any joint) from the nearest IK
+# solution has wandered (large turns walk the Jacobian into odd postures); RRT to that solution instead.
+_SCREW_DRIFT = 0.6
 
 
 @dataclass
@@ -43,14 +71,19 @@ class Executor:
         env: the (wrapped or unwrapped) task env, in ``pd_joint_pos`` control mode.
         gripper_steps: control steps given to the fingers to open or close.
         joint_speed: fraction of the Panda's joint velocity / acceleration limits used for planning.
+        ik_seeds: random restarts of the inverse kinematics behind the RRT fallback.
+        plan_table: give the planner the table top (a slab just below z = 0), so no posture or path
+            puts an arm link into the table (a wrist turned down beside a side grasp would).
     """
 
-    def __init__(self, env, gripper_steps: int = 12, joint_speed: float = 0.9):
+    def __init__(self, env, gripper_steps: int = 12, joint_speed: float = 0.9, ik_seeds: int = 20,
+                 plan_table: bool = True):
         import mplib
 
         self.env = env
         self.base = env.unwrapped
         self.gripper_steps = gripper_steps
+        self.ik_seeds = ik_seeds
         agent = self.base.agent
         robot = agent.robot
         self.planner = mplib.Planner(
@@ -65,44 +98,191 @@ class Executor:
         self.planner.joint_vel_limits = np.asarray(self.planner.joint_vel_limits) * joint_speed
         self.planner.joint_acc_limits = np.asarray(self.planner.joint_acc_limits) * joint_speed
         self.n_arm = len(self.planner.joint_vel_limits)
+        if plan_table:
+            self._add_table()
         self.grip_closed = False
+        self.steps = 0
+
+    def _add_table(self) -> None:
+        from mplib.pymp.collision_detection import fcl
+
+        # The slab's top lies TABLE_CLEARANCE below the surface: fingertips may graze the table
+        # when they grasp a flat object, the arm links never.
+        lo, hi = np.array([-0.5, -0.9, -0.1]), np.array([0.7, 0.9, -TABLE_CLEARANCE])
+        box = fcl.Box(*(hi - lo))
+        self.planner.set_normal_object("table", fcl.CollisionObject(box, (lo + hi) / 2, np.array([1.0, 0, 0, 0])))
 
     # ---- primitives -------------------------------------------------------------------------------
     def _qpos(self) -> np.ndarray:
         return self.base.agent.robot.get_qpos()[0].cpu().numpy()
 
     def _step(self, arm_q: np.ndarray) -> None:
+        self._target = np.asarray(arm_q, dtype=np.float64).copy()
         self.env.step(np.hstack([arm_q, _GRIP_CMD[self.grip_closed]]))
         self.steps += 1
 
     def _follow(self, plan: dict) -> None:
+        if not len(plan["position"]):  # a time parameterisation too short to sample: already there
+            return
         for q in plan["position"]:
             self._step(q)
         for _ in range(2):  # let the PD controller settle on the final target
             self._step(plan["position"][-1])
 
-    def _plan(self, pose: Pose) -> dict | str:
+    def tcp_pose(self) -> Pose:
+        """The TCP's current world pose (from the simulator)."""
+        p = self.base.agent.tcp.pose
+        return Pose(p.p[0].cpu().numpy(), p.q[0].cpu().numpy())
+
+    def _plan(self, pose: Pose, straight: bool = False) -> dict | str:
         """A joint trajectory to the TCP ``pose``, or the planners' failure status.
 
-        A screw motion (straight line in SE(3)) first; where its IK walk fails, RRTConnect, whose
-        paths between nearby poses are short as well.
+        A turn about the tool axis alone (pouring) is a motion of the last joint alone, taken the
+        short way round. Otherwise a screw motion (straight line in SE(3)), unless its IK walk fails
+        or (when the tool axis swings by 30 deg or more) ends in a posture far from the
+        inverse-kinematics solution nearest the current joints: then RRTConnect to that nearest
+        solution (so the arm keeps its posture). With ``straight``, the screw motion or nothing.
+        mplib's time parameterisation can raise on badly conditioned paths; that is reported as a
+        failure too.
         """
         goal = np.hstack([pose.position, pose.quat])
         qpos = self._qpos()
         dt = self.base.control_timestep
-        res = self.planner.plan_screw(goal, qpos, time_step=dt)
-        if res["status"] == "Success":
-            return res
-        res = self.planner.plan_qpos_to_pose(goal, qpos, time_step=dt, wrt_world=True)
-        return res if res["status"] == "Success" else f"plan:{res['status']}"
+        roll = self._tool_roll_plan(pose, qpos)
+        if roll is not None:
+            return roll
+        try:
+            screw = self.planner.plan_screw(goal, qpos, time_step=dt)
+        except RuntimeError as e:  # TOPP: "Fail to parameterize path"
+            screw = {"status": f"screw:{e}"}
+        screw_ok = screw["status"] == "Success" and len(screw["position"])
+        if straight:
+            return screw if screw_ok else f"plan:straight:{screw['status']}"
+        n = self.n_arm
+        if screw_ok and self._tool_axis_turn(pose, qpos) < _SCREW_TRUST_TURN:
+            return screw  # the tool axis barely swings: the walk keeps the posture
+        best = self._ik_nearest(goal, qpos)
+        if screw_ok and (isinstance(best, str) or np.abs(screw["position"][-1][:n] - best[:n]).max() < _SCREW_DRIFT):
+            return screw
+        if isinstance(best, str):
+            return f"plan:{best}"
+        try:
+            res = self.planner.plan_qpos_to_qpos([best], qpos, time_step=dt)
+        except RuntimeError as e:
+            return f"plan:{e}"
+        return res if res["status"] == "Success" and len(res["position"]) else f"plan:{res['status']}"
 
-    def move_to(self, pose: Pose) -> str | None:
-        """Move the TCP to ``pose``; returns None or the failure reason."""
-        plan = self._plan(pose)
+    def _ik_nearest(self, goal: np.ndarray, qpos: np.ndarray) -> np.ndarray | str:
+        """The IK solution for the world TCP ``goal`` nearest the current joints, or the IK status.
+
+        Solutions come from the current joints, a few canonical postures (so the usual ones are
+        always among the candidates) and ``ik_seeds`` random restarts.
+        """
+        goal_base = self.planner.transform_goal_to_wrt_base(goal)
+        status, sols = self.planner.IK(goal_base, qpos, n_init_qpos=self.ik_seeds)
+        sols = list(sols)
+        for seed in _IK_CANONICAL_SEEDS:
+            full = qpos.copy()
+            full[: self.n_arm] = seed
+            st, more = self.planner.IK(goal_base, full, n_init_qpos=1)
+            sols += list(more)
+        if not sols:
+            return status
+        n = self.n_arm
+        return min(sols, key=lambda q: float(np.abs((q[:n] - qpos[:n]) * _IK_JOINT_WEIGHTS).sum()))
+
+    def _tool_axis_turn(self, pose: Pose, qpos: np.ndarray) -> float:
+        """Angle (radians) between the tool axis now (planner FK) and at ``pose``."""
+        cur = self._fk(qpos[: self.n_arm])
+        goal = self.planner.transform_goal_to_wrt_base(np.hstack([pose.position, pose.quat]))
+        zc, zg = Pose(cur[:3], cur[3:]).rotation[:, 2], Pose(goal[:3], goal[3:]).rotation[:, 2]
+        return float(np.arccos(np.clip(zc @ zg, -1.0, 1.0)))
+
+    def _fk(self, qpos: np.ndarray) -> np.ndarray:
+        """(7,) TCP pose [x, y, z, qw, qx, qy, qz] in the planner's base frame."""
+        model = self.planner.pinocchio_model
+        model.compute_forward_kinematics(self.planner.pad_qpos(np.asarray(qpos, dtype=np.float64).copy()))
+        return np.asarray(model.get_link_pose(self.planner.link_name_2_idx[self.planner.move_group]))
+
+    def _tool_roll_plan(self, pose: Pose, qpos: np.ndarray) -> dict | str | None:
+        """A last-joint-only trajectory if ``pose`` differs from the current TCP pose (planner FK)
+        only by a turn about the tool axis; None if it differs otherwise."""
+        goal_base = self.planner.transform_goal_to_wrt_base(np.hstack([pose.position, pose.quat]))
+        # Start from the joint targets last commanded (the PD controller lags under load).
+        start = getattr(self, "_target", None)
+        if start is None or np.abs(start - qpos[: self.n_arm]).max() > 0.05:
+            start = qpos[: self.n_arm]
+        cur = self._fk(start)
+        if np.linalg.norm(cur[:3] - goal_base[:3]) > 0.015:
+            return None
+        rc, rg = Pose(cur[:3], cur[3:]).rotation, Pose(goal_base[:3], goal_base[3:]).rotation
+        if float(rc[:, 2] @ rg[:, 2]) < np.cos(np.deg2rad(3.0)):
+            return None
+        rel = rc.T @ rg
+        angle = float(np.arctan2(rel[1, 0], rel[0, 0]))
+        if abs(angle) < 1e-3:
+            return None
+        j = self.n_arm - 1
+        lo, hi = self.planner.joint_limits[j]
+        for sign in (1.0, -1.0):  # the joint's axis may point either way along the tool axis
+            q_goal = np.array(start, dtype=np.float64)
+            q_goal[j] += sign * angle
+            fk = self._fk(q_goal)
+            if abs(float(np.dot(fk[3:], goal_base[3:]))) > np.cos(np.deg2rad(3.0) / 2):
+                break
+        else:
+            return None
+        if not lo <= q_goal[j] <= hi:
+            return f"plan:tool turn of {np.rad2deg(angle):.0f} deg passes joint {j + 1}'s limit"
+        n_pts = max(2, int(np.ceil(abs(angle) / 0.05)) + 1)
+        path = np.linspace(start, q_goal, n_pts)
+        # mplib caps every joint at 1 rad/s and 1 rad/s^2; the wrist's last joint alone may turn
+        # faster (the Panda's limit is 2.6 rad/s), which keeps a pour from taking seconds.
+        vel, acc = self.planner.joint_vel_limits, self.planner.joint_acc_limits
+        boost = np.ones(self.n_arm)
+        boost[j] = _ROLL_SPEEDUP
+        self.planner.joint_vel_limits, self.planner.joint_acc_limits = vel * boost, acc * boost
+        try:
+            t, pos, qd, qdd, dur = self.planner.TOPP(path, self.base.control_timestep)
+        except RuntimeError as e:
+            return f"plan:{e}"
+        finally:
+            self.planner.joint_vel_limits, self.planner.joint_acc_limits = vel, acc
+        if not len(pos):  # shorter than one control step
+            t, pos, qd, qdd = np.zeros(1), q_goal[None], np.zeros((1, self.n_arm)), np.zeros((1, self.n_arm))
+        return {"status": "Success", "time": t, "position": pos, "velocity": qd, "acceleration": qdd, "duration": dur}
+
+    def _reached(self, pose: Pose, pos_tol: float = 1e-3, rot_tol: float = 1e-2) -> bool:
+        cur = self.tcp_pose()
+        dq = abs(float(np.dot(cur.quat, pose.quat)))
+        return bool(np.linalg.norm(cur.position - pose.position) < pos_tol and 2 * np.arccos(min(dq, 1.0)) < rot_tol)
+
+    def move_to(self, pose: Pose, straight: bool = False, speed: float = 1.0) -> str | None:
+        """Move the TCP to ``pose``; returns None or the failure reason.
+
+        ``straight``: screw motion only (no RRT detour), for moves where the gripper holds a handle
+        or a cup. ``speed``: fraction of the executor's joint speed. A pose already reached (1 mm,
+        0.6 deg) is a no-op.
+        """
+        if self._reached(pose):
+            return None
+        speed = float(np.clip(speed, 0.05, 1.0))
+        vel, acc = self.planner.joint_vel_limits, self.planner.joint_acc_limits
+        self.planner.joint_vel_limits, self.planner.joint_acc_limits = vel * speed, acc * speed
+        try:
+            plan = self._plan(pose, straight)
+        finally:
+            self.planner.joint_vel_limits, self.planner.joint_acc_limits = vel, acc
         if isinstance(plan, str):
             return plan
         self._follow(plan)
         return None
+
+    def hold(self, seconds: float) -> None:
+        """Keep the arm and gripper where they are for ``seconds`` (e.g. while a cup drains)."""
+        q = self._qpos()[: self.n_arm]
+        for _ in range(int(round(seconds / self.base.control_timestep))):
+            self._step(q)
 
     def set_gripper(self, closed: bool) -> None:
         self.grip_closed = closed
@@ -116,7 +296,12 @@ class Executor:
     def go_home(self) -> str | None:
         """Return the arm to ``HOME_QPOS`` (keeping the gripper state)."""
         home = np.asarray(HOME_QPOS[: self.n_arm])
-        res = self.planner.plan_qpos_to_qpos([home], self._qpos(), time_step=self.base.control_timestep)
+        if np.abs(self._qpos()[: self.n_arm] - home).max() < 1e-3:
+            return None
+        try:
+            res = self.planner.plan_qpos_to_qpos([home], self._qpos(), time_step=self.base.control_timestep)
+        except RuntimeError as e:
+            return f"home:{e}"
         if res["status"] != "Success":
             return f"home:{res['status']}"
         self._follow(res)
@@ -145,12 +330,14 @@ class Executor:
         target = kp.tcp_pose()
         if kp.approach > 0:
             above = Pose(target.position + [0, 0, kp.approach], target.quat)
-            if (r := self.move_to(above)) is not None:
+            if (r := self.move_to(above, speed=kp.speed)) is not None:
                 return f"approach:{r}"
-            if (r := self.move_to(target)) is not None:
+            if (r := self.move_to(target, straight=kp.straight, speed=kp.speed)) is not None:
                 return f"descend:{r}"
-        elif (r := self.move_to(target)) is not None:
+        elif (r := self.move_to(target, straight=kp.straight, speed=kp.speed)) is not None:
             return f"move:{r}"
+        if kp.hold > 0:
+            self.hold(kp.hold)
         closing = kp.gripper >= 0.5
         if closing != self.grip_closed:
             self.set_gripper(closing)

@@ -1,0 +1,283 @@
+"""Speed and memory of the model at CLIPort's full size, against CLIPort-style transports.
+
+    .venv/bin/python benchmarks/bench_model.py [--out benchmarks/results/model.json] [--batch 1 8]
+        [--variants loop conv unfold fft fft_bf16 features features_bf16] [--steps 1]
+
+Full size: configs/model/cliport.yaml (two streams, CLIP RN50 with random frozen weights, ResNet
+widths 64..1024) on configs/mode/planar.yaml (320 x 160 cells of 3.125 mm, 36 rotations, crop 64).
+Each variant runs in its own subprocess so its peak resident memory is its own:
+
+* ``loop``: the straightforward transport -- one rotation at a time through the query network and
+  one ``F.conv2d`` correlation each (the baseline the gain is a ratio to);
+* ``conv``: all rotations batched, correlation as one ``F.conv2d`` with a 36 x 3 x 64 x 64 kernel
+  (CLIPort's implementation);
+* ``unfold`` / ``fft``: batched, correlation by unfolded-window matmul / FFT (``fft`` is the default);
+* ``*_bf16``: ``precision: bf16`` (bfloat16 autocast of the conv streams);
+* ``features*``: ``query_rotation: features``, the named approximation (query network once, its
+  features rotated). The cost of each approximation (``features``, ``bf16``) is measured against
+  the exact fp32 model with the same weights: relative error of the transport volume and
+  agreement of the pick / place argmax.
+
+Timings: a training step (forward + backward + Adam step) split into encoding (frozen CLIP + text),
+attention (fwd + bwd) and transport (fwd + bwd), per sample; inference = ``model.act`` at batch 1.
+Peak memory is the process's maximum resident set (``getrusage``, model build included), read after
+inference (inference peak) and after training with Adam (training peak). Prints one markdown table
+and writes all figures as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+
+ROOT = Path(__file__).resolve().parents[1]
+VARIANTS = {
+    "loop": {"transport__correlation": "conv"},
+    "conv": {"transport__correlation": "conv"},
+    "unfold": {"transport__correlation": "unfold"},
+    "fft": {},
+    "fft_bf16": {"precision": "bf16"},
+    "features": {"transport__query_rotation": "features"},
+    "features_bf16": {"transport__query_rotation": "features", "precision": "bf16"},
+}
+CLIPORT_REFERENCE = {"train_s": 125.0, "attention_s": 5.0, "transport_s": 120.0, "infer_s": 5.7, "peak_gb": 8.8}
+TARGETS = {"train_speedup": 20.0, "infer_s": 1.0, "peak_gb": 4.0}
+
+
+def load_configs() -> tuple[dict, dict]:
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base=None):
+        model = OmegaConf.to_container(compose(config_name="model/cliport").model, resolve=True)
+        mode = OmegaConf.to_container(compose(config_name="mode/planar").mode, resolve=True)
+    # Nothing can be downloaded here; random frozen weights cost the same as OpenAI's.
+    model["semantic"]["weights"] = model["language"]["weights"] = "random"
+    return model, mode
+
+
+def with_changes(cfg: dict, changes: dict) -> dict:
+    cfg = copy.deepcopy(cfg)
+    for key, value in changes.items():
+        *path, last = key.split("__")
+        target = cfg
+        for p in path:
+            target = target[p]
+        target[last] = value
+    return cfg
+
+
+def peak_rss_gb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+
+
+def synthetic_batch(model, b: int, seed: int = 0) -> dict:
+    g = torch.Generator().manual_seed(seed)
+    h, w = model.spec.shape
+    m = min(h, w) // 4  # keep labels off the border
+    rc = torch.stack([torch.randint(m, h - m, (b, 2), generator=g), torch.randint(m, w - m, (b, 2), generator=g)], -1)
+    return {"color": torch.randint(0, 256, (b, h, w, 3), dtype=torch.uint8, generator=g),
+            "height": torch.rand(b, h, w, generator=g) * 0.1,
+            "instruction": [f"put the red block in the green bowl {i}" for i in range(b)],
+            "kp_rc": rc, "kp_yaw_bin": torch.randint(0, model.n_rotations, (b, 2), generator=g)}
+
+
+def loop_transport_logits(model, scene, index, pivots) -> torch.Tensor:
+    """Baseline transport: each rotation separately through the query net and its own conv2d."""
+    from cliport6d.models.transport import rotated_crops
+
+    tr = model.decoder.transport
+    key = tr.key(scene.rgbd, scene.clip, scene.lang).float()
+    kd, h = tr.kernel_dim, tr.crop_size
+    src = scene.rgbd[index]
+    out = []
+    for r in range(tr.n_rotations):
+        crop = rotated_crops(src, pivots, tr.angles[r:r + 1], h)[:, 0]
+        q = tr.query_net(crop, scene.clip_fn(crop[:, :3]), scene.lang[index])[:, :kd].float()
+        logits = [F.conv2d(F.pad(key[i:i + 1, :kd], (h // 2, h - 1 - h // 2, h // 2, h - 1 - h // 2)), q[n:n + 1])
+                  for n, i in enumerate(index.tolist())]
+        out.append(torch.cat(logits))
+    return torch.cat(out, dim=1) * (kd * h * h) ** -0.5, key
+
+
+def timed_step(model, batch: dict, opt: torch.optim.Optimizer, loop: bool) -> dict:
+    """One training step on planar labels, timed in parts (mirrors KeypointDecoder.teacher_forced)."""
+    dec = model.decoder
+    h, w = model.spec.shape
+    rc, yaw = batch["kp_rc"], batch["kp_yaw_bin"]
+    b = rc.shape[0]
+    idx = torch.arange(b)
+    t0 = time.perf_counter()
+    opt.zero_grad(set_to_none=True)
+    scene = model.encode(batch["color"], batch["height"], batch["instruction"])
+    t1 = time.perf_counter()
+    with model._autocast():
+        att, att_yaw, _ = dec.attention(scene.rgbd, scene.clip, scene.lang)
+    loss_a = F.cross_entropy(att.flatten(1), rc[:, 0, 0] * w + rc[:, 0, 1]) + \
+        F.cross_entropy(att_yaw[idx, :, rc[:, 0, 0], rc[:, 0, 1]], yaw[:, 0])
+    loss_a.backward()
+    t2 = time.perf_counter()
+    rel = (yaw[:, 1] - yaw[:, 0]) % model.n_rotations
+    with model._autocast():
+        if loop:
+            logits, _ = loop_transport_logits(model, scene, idx, rc[:, 0])
+        else:
+            key = dec.transport.key(scene.rgbd, scene.clip, scene.lang).float()
+            _, logits = dec._transport(scene, key, idx, rc[:, 0], torch.ones_like(idx))
+    loss_t = F.cross_entropy(logits.flatten(1), (rel * h + rc[:, 1, 0]) * w + rc[:, 1, 1])
+    loss_t.backward()
+    t3 = time.perf_counter()
+    opt.step()
+    t4 = time.perf_counter()
+    return {"encode_s": t1 - t0, "attention_s": t2 - t1, "transport_s": t3 - t2, "optimizer_s": t4 - t3, "train_s": t4 - t0}
+
+
+def approximation_cost(model_cfg: dict, mode_cfg: dict, changes: dict) -> dict:
+    """How far a variant's outputs are from the exact fp32 model's with the same weights, on three
+    random scenes: relative error of the transport volume, and agreement of the pick and place
+    argmax (random weights, so the volumes are flatter than a trained model's: a pessimistic view)."""
+    from cliport6d.models import build_model
+
+    exact = build_model(model_cfg, mode_cfg)
+    approx = build_model(with_changes(model_cfg, changes), mode_cfg)
+    approx.load_state_dict(exact.state_dict())
+    errors, pick, place = [], [], []
+    for seed in range(3):
+        batch = synthetic_batch(exact, 1, seed)
+        out = []
+        for m in (exact, approx):
+            m.eval()
+            with torch.no_grad(), m._autocast():
+                scene = m.encode(batch["color"], batch["height"], batch["instruction"])
+                att = m.decoder.attention(scene.rgbd, scene.clip, scene.lang)[0].float()
+                key = m.decoder.transport.key(scene.rgbd, scene.clip, scene.lang).float()
+                index = torch.zeros(1, dtype=torch.long)
+                _, vol = m.decoder._transport(scene, key, index, batch["kp_rc"][:, 0], torch.ones_like(index))
+            out.append((att, vol))
+        (ae, ve), (aa, va) = out
+        errors.append(float((va - ve).norm() / ve.norm()))
+        pick.append(int(ae.flatten().argmax() == aa.flatten().argmax()))
+        place.append(int(ve.flatten().argmax() == va.flatten().argmax()))
+    return {"transport_rel_error": sum(errors) / 3, "pick_argmax_agreement": sum(pick) / 3, "place_argmax_agreement": sum(place) / 3}
+
+
+def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
+    """Build, infer (peak RSS so far = inference peak), train (peak RSS = training peak)."""
+    from cliport6d.models import build_model
+
+    model_cfg, mode_cfg = load_configs()
+    model = build_model(with_changes(model_cfg, VARIANTS[variant]), mode_cfg)
+    result = {"variant": variant, "params_M": sum(p.numel() for p in model.parameters()) / 1e6,
+              "trainable_M": sum(p.numel() for p in model.trainable_parameters()) / 1e6, "train": {}}
+    batch = synthetic_batch(model, 1)
+    infer = []
+    for _ in range(3):  # first: warm-up
+        t = time.perf_counter()
+        model.act(batch["color"], batch["height"], batch["instruction"])
+        infer.append(time.perf_counter() - t)
+    result["infer_s"] = min(infer[1:])
+    result["infer_peak_gb"] = peak_rss_gb()
+    opt = torch.optim.Adam(model.trainable_parameters(), lr=1e-4)
+    model.train()
+    for b in batch_sizes:
+        batch = synthetic_batch(model, b)
+        runs = [timed_step(model, batch, opt, loop=variant == "loop") for _ in range(steps + 1)][1:]  # first: warm-up
+        result["train"][str(b)] = {k: min(r[k] for r in runs) / b for k in runs[0]}  # per sample, best of steps
+    result["peak_gb"] = peak_rss_gb()
+    del model, opt
+    if variant in ("fft_bf16", "features"):  # each approximation alone, against exact fp32
+        result["approximation"] = approximation_cost(model_cfg, mode_cfg, VARIANTS[variant])
+    return result
+
+
+def correlation_only() -> dict:
+    """The correlation alone (forward + backward) at full size: key (1, 3, 320, 160), 36 kernels of
+    3 x 64 x 64; one timed run per method after a small warm-up (``conv`` takes tens of seconds)."""
+    from cliport6d.models.transport import correlate
+
+    out = {}
+    for method in ("conv", "unfold", "fft"):
+        for shape in ((1, 3, 40, 20), (1, 3, 320, 160)):  # warm-up, then timed
+            key = torch.randn(*shape, requires_grad=True)
+            kernel = torch.randn(1, 36, 3, 64, 64, requires_grad=True)
+            t = time.perf_counter()
+            correlate(key, kernel, torch.zeros(1, dtype=torch.long), method).square().mean().backward()
+            out[method] = time.perf_counter() - t
+    return out
+
+
+def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
+    ref = CLIPORT_REFERENCE
+    base = next((r for r in results if r["variant"] == "loop"), None)
+    head = ["variant", "params M (trainable)"]
+    for b in batch_sizes:
+        head += [f"train s/sample @B={b}", f"attn / transport s @B={b}"]
+    head += ["vs loop", "vs CLIPort 125 s", "infer s", "peak GB infer / train"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in results:
+        row = [r["variant"], f"{r['params_M']:.1f} ({r['trainable_M']:.1f})"]
+        for b in batch_sizes:
+            t = r["train"][str(b)]
+            row += [f"{t['train_s']:.2f}", f"{t['attention_s']:.2f} / {t['transport_s']:.2f}"]
+        t1 = r["train"][str(batch_sizes[0])]["train_s"]
+        row += [f"{base['train'][str(batch_sizes[0])]['train_s'] / t1:.1f}x" if base else "-", f"{ref['train_s'] / t1:.1f}x",
+                f"{r['infer_s']:.2f}", f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}"]
+        lines.append("| " + " | ".join(row) + " |")
+    lines.append("")
+    lines.append("Correlation alone (fwd+bwd, 36 x 3 x 64 x 64 over 320 x 160): " +
+                 ", ".join(f"{k} {v:.2f} s" for k, v in corr.items()))
+    for r in results:
+        if "approximation" in r:
+            a = r["approximation"]
+            lines.append(f"Approximation `{r['variant']}` vs exact fp32, same (random) weights, 3 scenes: transport volume "
+                         f"relative error {a['transport_rel_error']:.3f}, pick argmax agreement {a['pick_argmax_agreement']:.0%}, "
+                         f"place argmax agreement {a['place_argmax_agreement']:.0%}")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "model.json"))
+    ap.add_argument("--batch", type=int, nargs="+", default=[1])
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    ap.add_argument("--steps", type=int, default=1, help="timed training steps per batch size (after one warm-up)")
+    ap.add_argument("--worker", choices=list(VARIANTS), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(worker(args.worker, args.batch, args.steps)))
+        return
+    results = []
+    for variant in args.variants:
+        cmd = [sys.executable, __file__, "--worker", variant, "--steps", str(args.steps), "--batch", *map(str, args.batch)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        if proc.returncode:
+            sys.exit(f"variant {variant} failed:\n{proc.stderr[-3000:]}")
+        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        print(f"[bench] {variant}: {results[-1]['train']}", file=sys.stderr)
+    corr = correlation_only()
+    md = table(results, corr, args.batch)
+    print(md)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "torch": torch.__version__,
+                    "threads": torch.get_num_threads(), "load_average": os.getloadavg()},
+        "cliport_reference": CLIPORT_REFERENCE, "targets": TARGETS, "variants": results, "correlation_only_s": corr,
+        "table": md,
+    }, indent=2))
+    print(f"\nwrote {out}")
+
+
+if __name__ == "__main__":
+    main()

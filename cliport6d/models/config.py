@@ -1,0 +1,199 @@
+"""Model config checking and its merge with the mode config.
+
+The model config (Hydra group ``model``, one yaml per variant under ``configs/model/``) holds every
+architectural option; nothing here supplies defaults, so the yaml is the one source of the values.
+The mode config (``configs/mode/*.yaml``) owns the geometry and the discretisation the labels use:
+``heightmap`` (-> :class:`~cliport6d.geometry.HeightmapSpec`), ``sixdof``, ``max_keypoints``,
+``n_rotations``, ``roll_pitch_bins`` (together a :class:`cliport6d.data.labels.LabelSpec`). Model
+keys that repeat a mode value (``n_rotations``, ``max_keypoints``, ``heads.roll_pitch_bins``) are
+``null`` to take the mode's, or must equal it: the data code bins its labels with the mode's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Mapping
+
+from cliport6d.data.labels import LabelSpec
+from cliport6d.geometry import HeightmapSpec, SpecError
+from cliport6d.models.blocks import NORMS
+from cliport6d.models.encoders import LANGUAGE_ENCODERS, VISUAL_BACKBONES
+from cliport6d.models.errors import ModelConfigError
+from cliport6d.models.fusion import LANGUAGE_FUSIONS, MAP_FUSIONS
+from cliport6d.models.streams import SEMANTIC, SPATIAL, STREAMS
+from cliport6d.models.transport import CORRELATIONS, QUERY_ROTATIONS
+
+PRECISIONS = ("fp32", "bf16")
+LOSS_TERMS = ("attention", "pick_yaw", "transport", "z", "roll", "pitch", "gripper", "stop")
+PLANAR_KEYPOINTS = 2  # pick and place
+CLIP_RN50_STRIDE = 32
+
+# Required keys per section (a section is required only when the streams use it).
+_TOP = {"name", "init_seed", "precision", "streams", "lateral", "skip", "norm", "fusion", "n_rotations",
+        "crop_size", "transport", "heads", "max_keypoints", "input", "loss_weights"}
+_OPTIONAL_SECTIONS = {"spatial", "semantic", "language"}
+_SECTIONS = {
+    "spatial": {"widths", "decoder_widths", "head_width"},
+    "semantic": {"backbone", "weights", "freeze", "decoder_widths", "config"},
+    "language": {"encoder", "weights", "freeze", "config"},
+    "fusion": {"language", "attention", "transport"},
+    "transport": {"kernel_dim", "correlation", "query_rotation"},
+    "heads": {"pick_yaw", "z", "roll_pitch", "roll_pitch_bins", "gripper", "stop", "feature_dim", "hidden"},
+    "input": {"blank_image", "blank_instruction"},
+    "loss_weights": set(LOSS_TERMS),
+}
+
+
+def to_dict(cfg: Any) -> dict:
+    """A plain nested dict from a dict or an omegaconf DictConfig (interpolations resolved)."""
+    try:
+        from omegaconf import DictConfig, OmegaConf
+
+        if isinstance(cfg, DictConfig):
+            return OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # omegaconf is a dependency of hydra; plain dicts need neither
+        pass
+    if not isinstance(cfg, Mapping):
+        raise ModelConfigError(f"expected a mapping config, got {type(cfg).__name__}")
+    return {k: to_dict(v) if isinstance(v, Mapping) else v for k, v in cfg.items()}
+
+
+def _check_keys(section: Mapping[str, Any], required: set[str], where: str, optional: set[str] = frozenset()) -> None:
+    missing = sorted(required - set(section))
+    unknown = sorted(set(section) - required - optional)
+    if missing:
+        raise ModelConfigError(f"{where} is missing {missing}")
+    if unknown:
+        raise ModelConfigError(f"{where} has unknown keys {unknown}; known: {sorted(required | optional)}")
+
+
+def _choice(value: Any, choices: tuple, where: str) -> None:
+    if value not in choices:
+        raise ModelConfigError(f"{where} = {value!r}; expected one of {list(choices)}")
+
+
+def _positive_int(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ModelConfigError(f"{where} must be a positive integer; got {value!r}")
+    return value
+
+
+def _from_mode(model_value: Any, mode_value: Any, model_key: str, mode_key: str) -> Any:
+    if model_value is None:
+        return mode_value
+    if mode_value is not None and model_value != mode_value:
+        raise ModelConfigError(
+            f"{model_key} = {model_value!r} disagrees with {mode_key} = {mode_value!r}; set it to null "
+            f"to take the mode's value (labels are binned with the mode's)"
+        )
+    return model_value
+
+
+@dataclass(frozen=True)
+class Settings:
+    """A checked model config plus what the model takes from the mode config."""
+
+    model: dict  # the model config as given (plain dict), stored in checkpoints
+    mode: dict  # the mode config keys the model reads (MODE_KEYS), stored in checkpoints
+    labels: LabelSpec  # grid and bins, as the data code discretises labels
+    heads: dict  # which heads are on: pick_yaw, z, roll_pitch, gripper, stop (bools)
+
+    @property
+    def spec(self) -> HeightmapSpec:
+        return self.labels.heightmap
+
+    @property
+    def sixdof(self) -> bool:
+        return self.labels.sixdof
+
+    @property
+    def max_keypoints(self) -> int:
+        return self.labels.max_keypoints
+
+    @property
+    def n_rotations(self) -> int:
+        return self.labels.n_rotations
+
+    @property
+    def roll_pitch_bins(self) -> int:
+        """Bins of the roll and pitch heads (0 when they are off)."""
+        return self.labels.roll_pitch_bins if self.heads["roll_pitch"] else 0
+
+    @property
+    def any_pose_head(self) -> bool:
+        return any(self.heads[k] for k in ("z", "roll_pitch", "gripper", "stop"))
+
+
+MODE_KEYS = ("heightmap", "sixdof", "max_keypoints", "n_rotations", "roll_pitch_bins")
+
+
+def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
+    """Check ``model_cfg`` and merge the mode's geometry and 6-DoF switches into :class:`Settings`."""
+    m = to_dict(model_cfg)
+    mode = {k: v for k, v in to_dict(mode_cfg).items() if k in MODE_KEYS}
+    _check_keys(m, _TOP, "model config", optional=_OPTIONAL_SECTIONS)
+    streams = m["streams"]
+    if not isinstance(streams, list) or not streams or any(s not in STREAMS for s in streams) or len(set(streams)) != len(streams):
+        raise ModelConfigError(f"model.streams = {streams!r}; expected a non-empty list drawn from {list(STREAMS)}")
+    needed = {"fusion", "transport", "heads", "input", "loss_weights"}
+    needed |= {"spatial"} if SPATIAL in streams else set()
+    needed |= {"semantic", "language"} if SEMANTIC in streams else set()
+    if SPATIAL in streams and "language" in m:
+        needed.add("language")
+    for name in sorted(needed):
+        if not isinstance(m.get(name), Mapping):
+            raise ModelConfigError(f"model.{name} must be a section (mapping) when model.streams = {streams}")
+        _check_keys(m[name], _SECTIONS[name], f"model.{name}")
+    _choice(m["precision"], PRECISIONS, "model.precision")
+    _choice(m["norm"], NORMS, "model.norm")
+    _choice(m["fusion"]["language"], LANGUAGE_FUSIONS, "model.fusion.language")
+    _choice(m["fusion"]["attention"], MAP_FUSIONS, "model.fusion.attention")
+    _choice(m["fusion"]["transport"], MAP_FUSIONS, "model.fusion.transport")
+    _choice(m["transport"]["correlation"], CORRELATIONS, "model.transport.correlation")
+    _choice(m["transport"]["query_rotation"], QUERY_ROTATIONS, "model.transport.query_rotation")
+    if SEMANTIC in streams:
+        _choice(m["semantic"]["backbone"], VISUAL_BACKBONES, "model.semantic.backbone")
+        _choice(m["language"]["encoder"], LANGUAGE_ENCODERS, "model.language.encoder")
+    elif "language" in m and m["language"]["encoder"] != "none":
+        raise ModelConfigError("model.language.encoder must be 'none' without the semantic stream (language enters through it)")
+    if m["lateral"] and set(streams) != set(STREAMS):
+        raise ModelConfigError(f"model.lateral needs both streams (spatial -> semantic); model.streams = {streams}")
+    _positive_int(m["crop_size"], "model.crop_size")
+    _positive_int(m["transport"]["kernel_dim"], "model.transport.kernel_dim")
+    _positive_int(m["heads"]["feature_dim"], "model.heads.feature_dim")
+    _positive_int(m["heads"]["hidden"], "model.heads.hidden")
+    if m["crop_size"] % 2:
+        raise ModelConfigError(f"model.crop_size must be even (the crop centre is cell crop_size // 2); got {m['crop_size']}")
+
+    if "heightmap" not in mode:
+        raise ModelConfigError("mode config lacks 'heightmap' ({bounds, pixel_size}); the model's grid comes from it")
+    try:
+        spec = HeightmapSpec.from_config(mode["heightmap"])
+    except SpecError as e:
+        raise ModelConfigError(f"mode.heightmap: {e}") from e
+    sixdof = bool(mode.get("sixdof", False))
+    k = _from_mode(m["max_keypoints"], mode.get("max_keypoints", None if sixdof else PLANAR_KEYPOINTS),
+                   "model.max_keypoints", "mode.max_keypoints")
+    n_rot = _from_mode(m["n_rotations"], mode.get("n_rotations"), "model.n_rotations", "mode.n_rotations")
+    for value, where in ((k, "max_keypoints"), (n_rot, "n_rotations")):
+        if value is None:
+            raise ModelConfigError(f"{where} is set by neither the mode config nor the model config")
+        _positive_int(value, where)
+    if not sixdof and k != PLANAR_KEYPOINTS:
+        raise ModelConfigError(f"planar mode emits exactly {PLANAR_KEYPOINTS} keypoints (pick, place); max_keypoints = {k}")
+    h = m["heads"]
+    heads = {"pick_yaw": bool(h["pick_yaw"]), "z": sixdof and bool(h["z"]), "roll_pitch": sixdof and bool(h["roll_pitch"]),
+             "gripper": sixdof and bool(h["gripper"]), "stop": sixdof and bool(h["stop"])}
+    bins = _from_mode(h["roll_pitch_bins"], mode.get("roll_pitch_bins"), "model.heads.roll_pitch_bins", "mode.roll_pitch_bins")
+    if heads["roll_pitch"]:
+        _positive_int(bins, "roll_pitch_bins (mode or model.heads)")
+    if SEMANTIC in streams and m["semantic"]["backbone"] == "clip_rn50":
+        # RN50 downsamples 32x and its last stage cannot take a map smaller than 1 cell.
+        sides = {"the heightmap": min(spec.shape)}
+        if m["transport"]["query_rotation"] == "input":
+            sides["model.crop_size"] = m["crop_size"]
+        small = {k: v for k, v in sides.items() if v < CLIP_RN50_STRIDE}
+        if small:
+            raise ModelConfigError(f"CLIP RN50 needs inputs of at least {CLIP_RN50_STRIDE} pixels a side; {small}")
+    labels = LabelSpec(heightmap=spec, n_rotations=n_rot, roll_pitch_bins=int(bins or 1), max_keypoints=k, sixdof=sixdof)
+    return Settings(model=m, mode=mode, labels=labels, heads=heads)

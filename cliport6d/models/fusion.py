@@ -1,0 +1,65 @@
+"""Fusion of two feature maps, or of a feature map and a sentence embedding, chosen by name.
+
+* ``add``, ``mult`` (CLIPort's language fusion: element-wise product), ``max``: parameter-free;
+* ``concat``: concatenate, ReLU, 1x1 conv back to ``channels`` (CLIPort's transport stream fusion,
+  which it calls ``conv``);
+* ``film`` (language only): ``x * (1 + gamma(l)) + beta(l)``.
+
+A sentence embedding ``(B, D)`` is first projected to ``channels`` by a learned linear layer
+(CLIPort's per-decoder-layer ``lang_proj``) and broadcast over the map.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn as nn
+
+MAP_FUSIONS = ("add", "mult", "max", "concat")
+LANGUAGE_FUSIONS = MAP_FUSIONS + ("film",)
+
+
+def _combine(kind: str, x: torch.Tensor, y: torch.Tensor, conv: nn.Module | None) -> torch.Tensor:
+    if kind == "add":
+        return x + y
+    if kind == "mult":
+        return x * y
+    if kind == "max":
+        return torch.maximum(x, y)
+    return conv(torch.cat([x, y.expand_as(x)], dim=1))
+
+
+def _concat_conv(channels: int) -> nn.Module:
+    return nn.Sequential(nn.ReLU(), nn.Conv2d(2 * channels, channels, 1, bias=False))
+
+
+class MapFusion(nn.Module):
+    """Fuse two ``(N, C, H, W)`` maps (e.g. the spatial and semantic streams' outputs)."""
+
+    def __init__(self, kind: str, channels: int) -> None:
+        super().__init__()
+        if kind not in MAP_FUSIONS:
+            raise ValueError(f"unknown map fusion {kind!r}; expected one of {MAP_FUSIONS}")
+        self.kind = kind
+        self.conv = _concat_conv(channels) if kind == "concat" else None
+
+    def forward(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        return _combine(self.kind, x, y, self.conv)
+
+
+class LanguageFusion(nn.Module):
+    """Fuse a map ``(N, C, H, W)`` with a sentence embedding ``(N, D)`` projected to ``C``."""
+
+    def __init__(self, kind: str, channels: int, lang_dim: int) -> None:
+        super().__init__()
+        if kind not in LANGUAGE_FUSIONS:
+            raise ValueError(f"unknown language fusion {kind!r}; expected one of {LANGUAGE_FUSIONS}")
+        self.kind = kind
+        self.proj = nn.Linear(lang_dim, 2 * channels if kind == "film" else channels)
+        self.conv = _concat_conv(channels) if kind == "concat" else None
+
+    def forward(self, x: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
+        l = self.proj(lang).to(x.dtype)[:, :, None, None]
+        if self.kind == "film":
+            gamma, beta = l.chunk(2, dim=1)
+            return x * (1 + gamma) + beta
+        return _combine(self.kind, x, l, self.conv)

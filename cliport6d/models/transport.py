@@ -1,0 +1,186 @@
+"""Transport (place): a rotated query crop cross-correlated with key features over the whole map.
+
+Rotation convention (the one :mod:`cliport6d.geometry` defines): rotation index ``r`` is a world
+yaw change of ``+2 pi r / n_rotations`` about +z. With rows along +y and columns along +x a
+rotation of the world is the same rotation of ``(col, row)`` offsets, so query ``r`` samples the
+source map at ``pivot + R(-theta_r) @ (dcol, drow)``: an object seen in the crop matches, at
+rotation ``r``, the same object turned by ``theta_r`` elsewhere on the map.
+
+All rotations are produced by one ``grid_sample`` call (the ``n_rotations`` sampling grids are
+stacked along the output height) and correlated in one batched operation:
+
+* ``fft`` (default): ``irfft2(rfft2(key) * conj(rfft2(query)))`` summed over channels; O(HW log HW);
+* ``unfold``: one batched matmul of the flattened queries with unfolded key windows (in row chunks
+  to bound memory);
+* ``conv``: ``F.conv2d`` with the queries as a grouped kernel, as CLIPort does (the baseline).
+
+``query_rotation`` chooses what is rotated: ``input`` (exact, CLIPort: the query network runs on
+each rotated RGB-D crop) or ``features`` (an approximation: the query network runs once on a wider
+unrotated crop and its output features are rotated; ~n_rotations times cheaper, but the network is
+not rotation-equivariant, so the rotated kernels differ from those of rotated inputs).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from cliport6d.geometry import bin_to_yaw
+from cliport6d.models.streams import ClipFeatures, StreamNet
+
+CORRELATIONS = ("fft", "unfold", "conv")
+QUERY_ROTATIONS = ("input", "features")
+UNFOLD_CHUNK_BYTES = 128 * 2**20  # working-set bound per row chunk of the unfold correlation
+
+
+def rotation_angles(n_rotations: int, device: torch.device | str = "cpu") -> torch.Tensor:
+    """``(n_rotations,)`` yaw of each rotation index in radians (geometry's bins, wrapped to [-pi, pi))."""
+    return torch.as_tensor(bin_to_yaw(np.arange(n_rotations), n_rotations), dtype=torch.float32, device=device)
+
+
+def rotated_crops(img: torch.Tensor, centers: torch.Tensor, angles: torch.Tensor, size: int) -> torch.Tensor:
+    """Square crops of ``img (N, C, H, W)`` around ``centers (N, 2)`` (row, col) cells, one per angle.
+
+    Returns ``(N, R, C, size, size)``; crop pixel ``(size // 2, size // 2)`` is the centre cell, and
+    crop ``r`` samples ``centre + R(-angles[r]) @ (dcol, drow)`` bilinearly, zeros outside the map.
+    """
+    n, c, h, w = img.shape
+    r = angles.shape[0]
+    off = torch.arange(size, device=img.device, dtype=torch.float32) - size // 2
+    dy, dx = torch.meshgrid(off, off, indexing="ij")  # (size, size): row and column offsets
+    cos, sin = angles.cos()[:, None, None], angles.sin()[:, None, None]
+    src_dx = cos * dx + sin * dy  # R(-theta) @ (dx, dy)
+    src_dy = -sin * dx + cos * dy
+    centers = centers.to(torch.float32)
+    col = centers[:, 1, None, None, None] + src_dx  # (N, R, size, size)
+    row = centers[:, 0, None, None, None] + src_dy
+    # grid_sample's normalised coordinates (align_corners=False): pixel i spans [i, i + 1).
+    grid = torch.stack([(col + 0.5) * (2.0 / w) - 1.0, (row + 0.5) * (2.0 / h) - 1.0], dim=-1)
+    out = F.grid_sample(img, grid.reshape(n, r * size, size, 2).to(img.dtype), mode="bilinear",
+                        padding_mode="zeros", align_corners=False)
+    return out.reshape(n, c, r, size, size).transpose(1, 2)
+
+
+def _fast_size(n: int) -> int:
+    """Smallest integer >= n whose prime factors are 2, 3, 5, 7 (sizes pocketfft/cuFFT do fastest)."""
+    while True:
+        m = n
+        for p in (2, 3, 5, 7):
+            while m % p == 0:
+                m //= p
+        if m == 1:
+            return n
+        n += 1
+
+
+def _pad_key(key: torch.Tensor, h: int, w: int, size: tuple[int, int] | None = None) -> torch.Tensor:
+    """Zero-pad ``(..., H, W)`` so window ``(y, x)`` of an ``h x w`` kernel is centred on cell (y, x)."""
+    hh, ww = key.shape[-2:]
+    out_h, out_w = size or (hh + h - 1, ww + w - 1)
+    return F.pad(key, (w // 2, out_w - ww - w // 2, h // 2, out_h - hh - h // 2))
+
+
+def correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, method: str = "fft") -> torch.Tensor:
+    """Cross-correlate queries with their sample's key map.
+
+    ``key (B, C, H, W)``, ``kernel (N, R, C, h, w)``, ``index (N,)`` the sample of each query ->
+    ``(N, R, H, W)`` with ``out[n, r, y, x] = sum_{c,i,j} key[index[n], c, y + i - h//2, x + j - w//2]
+    * kernel[n, r, c, i, j]`` (zero outside the map). Always computed in float32 (autocast off).
+    """
+    with torch.autocast(key.device.type, enabled=False):
+        return _correlate(key.float(), kernel.float(), index, method)
+
+
+def _correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, method: str) -> torch.Tensor:
+    b, c, hh, ww = key.shape
+    n, r, _, h, w = kernel.shape
+    if method == "fft":
+        size = (_fast_size(hh + h - 1), _fast_size(ww + w - 1))
+        fk = torch.fft.rfft2(_pad_key(key, h, w, size))  # (B, C, Hf, Wf/2+1)
+        fq = torch.fft.rfft2(kernel, s=size)  # (N, R, C, Hf, Wf/2+1)
+        prod = torch.einsum("ncyx,nrcyx->nryx", fk[index], fq.conj())
+        return torch.fft.irfft2(prod, s=size)[..., :hh, :ww]
+    padded = _pad_key(key[index], h, w)  # (N, C, H + h - 1, W + w - 1)
+    if method == "conv":
+        out = F.conv2d(padded.reshape(1, n * c, *padded.shape[-2:]), kernel.reshape(n * r, c, h, w), groups=n)
+        return out.reshape(n, r, hh, ww)
+    if method == "unfold":
+        q = kernel.reshape(n, r, c * h * w)
+        rows = max(1, UNFOLD_CHUNK_BYTES // (4 * c * h * w * ww * n))
+        chunks = []
+        for y0 in range(0, hh, rows):
+            y1 = min(hh, y0 + rows)
+            windows = F.unfold(padded[:, :, y0:y1 + h - 1], (h, w))  # (N, C*h*w, (y1 - y0) * W)
+            chunks.append(torch.bmm(q, windows).reshape(n, r, y1 - y0, ww))
+        return torch.cat(chunks, dim=2)
+    raise ValueError(f"unknown correlation {method!r}; expected one of {CORRELATIONS}")
+
+
+def wide_crop_size(crop_size: int, multiple: int = 32) -> int:
+    """Side of an unrotated crop that contains every rotation of a ``crop_size`` crop (plus one
+    pixel for bilinear sampling), rounded up to the streams' total stride."""
+    return multiple * math.ceil((crop_size * math.sqrt(2.0) + 2) / multiple)
+
+
+class Transport(nn.Module):
+    """Key network on the whole map, query network on crops around the previous keypoint.
+
+    Output channels of both networks: ``kernel_dim`` correlated channels, then ``head_dim`` features
+    for the 6-DoF heads (read from the key at the chosen cell and pooled from the chosen query).
+    """
+
+    def __init__(self, key_net: StreamNet, query_net: StreamNet, n_rotations: int, crop_size: int,
+                 kernel_dim: int, query_rotation: str, correlation: str) -> None:
+        super().__init__()
+        if query_rotation not in QUERY_ROTATIONS:
+            raise ValueError(f"unknown query_rotation {query_rotation!r}; expected one of {QUERY_ROTATIONS}")
+        if correlation not in CORRELATIONS:
+            raise ValueError(f"unknown correlation {correlation!r}; expected one of {CORRELATIONS}")
+        self.key_net, self.query_net = key_net, query_net
+        self.n_rotations, self.crop_size, self.kernel_dim = n_rotations, crop_size, kernel_dim
+        self.query_rotation, self.correlation = query_rotation, correlation
+        self.register_buffer("angles", rotation_angles(n_rotations), persistent=False)
+
+    def key(self, rgbd: torch.Tensor, clip: ClipFeatures | None, lang: torch.Tensor | None) -> torch.Tensor:
+        """``(B, 4, H, W)`` -> key features ``(B, kernel_dim + head_dim, H, W)``."""
+        return self.key_net(rgbd, clip, lang)
+
+    def queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
+                clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> torch.Tensor:
+        """Query features for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col)
+        -> ``(N, R, kernel_dim + head_dim, crop, crop)``."""
+        src = rgbd[index]
+        lang = None if lang is None else lang[index]
+        if self.query_rotation == "input":
+            crops = rotated_crops(src, pivots, self.angles, self.crop_size)  # (N, R, 4, h, w)
+            flat = crops.flatten(0, 1)
+            flat_lang = None if lang is None else lang.repeat_interleave(self.n_rotations, dim=0)
+            out = self.query_net(flat, clip_fn(flat[:, :3]), flat_lang)
+            return out.reshape(crops.shape[0], self.n_rotations, *out.shape[1:])
+        side = wide_crop_size(self.crop_size)
+        wide = rotated_crops(src, pivots, torch.zeros_like(self.angles[:1]), side)[:, 0]  # (N, 4, s, s), unrotated
+        feats = self.query_net(wide, clip_fn(wide[:, :3]), lang)
+        centre = torch.full((feats.shape[0], 2), float(side // 2), device=feats.device)
+        return rotated_crops(feats.float(), centre, self.angles, self.crop_size)
+
+    def forward(self, key: torch.Tensor, queries: torch.Tensor, index: torch.Tensor,
+                film: torch.Tensor | None = None) -> torch.Tensor:
+        """Correlate the first ``kernel_dim`` channels -> logits ``(N, R, H, W)``.
+
+        ``film (N, 2 * kernel_dim)``: per-step scale and shift of the query channels (the step
+        context of the keypoint decoder; zero-initialised, so a fresh model is plain CLIPort).
+        """
+        kd = self.kernel_dim
+        q = queries[:, :, :kd].float()
+        if film is not None:
+            gamma, beta = film[:, None, :kd, None, None], film[:, None, kd:, None, None]
+            q = q * (1 + gamma) + beta
+        # Scaled like dot-product attention: a sum of kernel_dim * crop^2 products would otherwise
+        # start with logits of std ~sqrt(kernel_dim) * crop and a needle-sharp softmax (CLIPort has no
+        # scale; it is a constant factor the networks can absorb).
+        return correlate(key[:, :kd], q, index, self.correlation) * (kd * self.crop_size**2) ** -0.5

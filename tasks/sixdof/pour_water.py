@@ -1,0 +1,215 @@
+"""pour-water (VLMbench "pour"): pick up a cup of water and pour it into the container the instruction names."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
+from cliport6d.geometry import Pose, euler_to_quat, quat_multiply
+from cliport6d.sim import particles as P
+from cliport6d.sim.objects import actor_pose, build_bowl, sample_positions
+from cliport6d.sim.scene import ROBOT_BASE_POSITION
+from cliport6d.task import COLORS, Task, goal_colors, register_task, rgba
+
+CONTAINER_RADIUS = 0.065
+CONTAINER_HEIGHT = 0.04
+CONTAINER_WALL = 0.008
+CUP_COLOR = (0.85, 0.85, 0.9, 1.0)
+WATER_COLOR = (0.2, 0.45, 1.0, 1.0)
+
+# Side grasp: the top-down grasp pitched -90 deg (tool axis horizontal, fingers closing horizontally).
+SIDE_QUAT = euler_to_quat(np.array([0.0, -np.pi / 2, 0.0]))
+GRASP_HEIGHT = 0.09       # TCP height above the cup's bottom: the hand (3 cm below the TCP) clears the containers
+GRASP_INSET = 0.0        # TCP (the finger pads' centre) on the cup axis; the palm then clears the back wall by 8 mm
+TILT = np.deg2rad(135.0)  # pouring tilt about the tool axis
+GRASP_YAW_OFFSET = np.deg2rad(-45.0)  # tool yaw relative to the direction from the robot base
+LIP_CLEARANCE = 0.05      # lowest cup point this far above the target's rim while pouring
+CARRY_CLEARANCE = 0.03    # the upright cup's bottom this far above the rims while carried
+
+
+def sample_layout(rng, radii, tries: int = 50, **kw) -> np.ndarray:
+    """``sample_positions`` restarted until every disc fits (deterministic for a given rng state)."""
+    for _ in range(tries - 1):
+        try:
+            return sample_positions(rng, radii, **kw)
+        except ValueError:
+            pass
+    return sample_positions(rng, radii, **kw)
+
+
+def axis_angle_quat(axis: np.ndarray, angle: float) -> np.ndarray:
+    axis = np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+
+
+def _rot(q: np.ndarray) -> np.ndarray:
+    return Pose(np.zeros(3), q).rotation
+
+
+@register_task("pour-water-color-seen-colors", variant="seen")
+@register_task("pour-water-color-unseen-colors", variant="unseen")
+class PourWaterColor(Task):
+    """Pour the water from the cup into the container of the named colour.
+
+    **Scene:** a graspable cup (5.8 cm wide, 11 cm tall, grippy) holding ``n_particles`` rigid
+    spheres of ``particle_radius`` (the "water"; default 40 x 5 mm: on 2 CPU cores the spheres
+    roughly double an episode's physics time, ~100 would triple it again), and 2-3 static open
+    containers (13 cm wide, 4 cm tall) of distinct colours.
+
+    **Randomisations:** the number of containers, their colours (the named one and the distractors
+    from the variant's goal colours for the split), positions of cup and containers, the cup's yaw.
+
+    **Instruction:** "pour the water into the {color} container".
+
+    **Success:** at least ``success_fraction`` (default 0.6) of the particles lie inside the named
+    container. **Reward:** 1 on success; otherwise 0.4 once the cup has been grasped and lifted
+    (kept for the episode) plus 0.5 x (fraction in the target / success_fraction).
+    ``max_steps`` = 2.
+
+    **Oracle** (one action, 8 keypoints, all reached directly): above the cup, side grasp (close),
+    lift, carry to the pouring pose, tilt 135 deg about the tool axis, untilt, set the cup down
+    where it stood (open), rise.
+    """
+
+    max_steps = 2
+
+    def __init__(self, *args, n_particles: int = 40, particle_radius: float = 0.005, success_fraction: float = 0.6,
+                 **kwargs):
+        self.n_particles = int(n_particles)
+        self.particle_radius = float(particle_radius)
+        self.success_fraction = float(success_fraction)
+        super().__init__(*args, **kwargs)
+
+    # ---- scene ---------------------------------------------------------------------------------------
+    def _load_objects(self, rng, options):
+        palette = list(goal_colors(self.variant, self.split))
+        target_c = str(rng.choice(palette))
+        n_containers = int(rng.randint(2, 4))
+        # Distractors come from the same split's colours (training never shows an unseen colour),
+        # topped up from the rest of the palette if that set is too small.
+        others = [c for c in palette if c != target_c]
+        if len(others) < n_containers - 1:
+            others += [c for c in COLORS if c not in palette]
+        distract = rng.choice(others, n_containers - 1, replace=False).tolist()
+        colors = [target_c] + distract
+        radii = [P.CUP_INNER_RADIUS + P.CUP_WALL + 0.03] + [CONTAINER_RADIUS + 0.02] * n_containers
+        xy = sample_layout(rng, radii, margin=0.02, x_range=(-0.29, 0.09), y_range=(-0.28, 0.28))
+        self.cup_xy = xy[0]
+        self.cup_yaw = float(rng.uniform(-np.pi, np.pi))
+        self.cup = P.build_cup(self.scene, CUP_COLOR, "cup", Pose([*xy[0], 0.0], [1, 0, 0, 0]))
+        self.containers = [
+            build_bowl(self.scene, CONTAINER_RADIUS, CONTAINER_HEIGHT, rgba(c), f"container{i}", Pose([*p, 0.0], [1, 0, 0, 0]),
+                       wall=CONTAINER_WALL, segments=20)
+            for i, (c, p) in enumerate(zip(colors, xy[1:]))
+        ]
+        for c in self.containers:
+            P.set_contact_offset(c, P.CONTAINER_CONTACT_OFFSET)
+        self.particles = P.build_particles(self.scene, self.n_particles, self.particle_radius, WATER_COLOR)
+        self.target = self.containers[0]
+        self.episode = {"target_color": target_c, "distractor_colors": distract, "n_containers": n_containers,
+                        "n_particles": self.n_particles, "particle_radius": self.particle_radius}
+
+    def _initialize_objects(self, rng, options):
+        import sapien
+
+        q = [float(np.cos(self.cup_yaw / 2)), 0.0, 0.0, float(np.sin(self.cup_yaw / 2))]
+        self.cup.set_pose(sapien.Pose(p=[*self.cup_xy, 0.0], q=q))
+        local = P.lattice_in_cylinder(self.n_particles, self.particle_radius, P.CUP_INNER_RADIUS, P.CUP_FLOOR)
+        P.set_particle_positions(self.particles, local + [*self.cup_xy, 0.0])
+        self._lifted = False
+
+    # ---- language, state, reward ------------------------------------------------------------------
+    def instruction(self) -> str:
+        return f"pour the water into the {self.episode['target_color']} container"
+
+    def particles_in(self, container) -> np.ndarray:
+        """(N,) bool: particles inside ``container`` (within its inner radius, below its rim + 1 cm)."""
+        return P.inside_cylinder(P.particle_positions(self.particles), actor_pose(container),
+                                 CONTAINER_RADIUS - CONTAINER_WALL / 2, 0.0, CONTAINER_HEIGHT + 0.01)
+
+    def fraction_in_target(self) -> float:
+        return float(self.particles_in(self.target).mean()) if self.particles else 0.0
+
+    def cup_lifted(self) -> bool:
+        """The cup is off the table and the gripper touches it (it is held, not flung)."""
+        if actor_pose(self.cup).position[2] < 0.03:
+            return False
+        agent = self.agent
+        return bool(agent.is_grasping(self.cup, min_force=0.2, max_angle=180)[0])
+
+    def evaluate(self) -> dict:
+        if hasattr(self, "episode") and not getattr(self, "_lifted", True):
+            self._lifted = self.cup_lifted()
+        return super().evaluate()
+
+    def reward(self) -> float:
+        frac = self.fraction_in_target()
+        if frac >= self.success_fraction:
+            return 1.0
+        return float(min(0.4 * self._lifted + 0.5 * frac / self.success_fraction, 0.99))
+
+    # ---- oracle ---------------------------------------------------------------------------------------
+    @staticmethod
+    def grasp_yaw(xy: np.ndarray) -> float:
+        """Tool yaw of a side grasp at ``xy``: the direction from the robot base, turned by
+        GRASP_YAW_OFFSET (the Panda's wrist is far from its limits there)."""
+        d = np.asarray(xy[:2]) - np.asarray(ROBOT_BASE_POSITION[:2])
+        return float(np.arctan2(d[1], d[0]) + GRASP_YAW_OFFSET)
+
+    @staticmethod
+    def grasp_quat(yaw: float) -> np.ndarray:
+        return quat_multiply(euler_to_quat(np.array([0.0, 0.0, yaw])), SIDE_QUAT)
+
+    def grasp_position(self, cup: Pose, yaw: float) -> np.ndarray:
+        return cup.position + np.array([-np.cos(yaw) * GRASP_INSET, -np.sin(yaw) * GRASP_INSET, GRASP_HEIGHT])
+
+    def pour_pose(self, target_xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(TCP position, upright quat, tilted quat, yaw) that put the tilted cup's spout over ``target_xy``.
+
+        The tilt turns the cup by TILT about the tool axis so that its mouth swings towards the
+        grasp's closing axis (the Panda's last joint then turns away from its nearer limit).
+        """
+        yaw = self.grasp_yaw(target_xy)
+        tool = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        closing = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+        tilt = axis_angle_quat(tool, -TILT)
+        R = _rot(tilt)
+        bottom = np.array([GRASP_INSET * np.cos(yaw), GRASP_INSET * np.sin(yaw), -GRASP_HEIGHT])  # TCP -> cup bottom
+        r_out = P.CUP_INNER_RADIUS + P.CUP_WALL
+        top = bottom + [0, 0, P.CUP_HEIGHT]
+        corners = [bottom + s * r_out * closing for s in (-1, 1)] + [top + s * r_out * closing for s in (-1, 1)]
+        low = min((R @ c)[2] for c in corners)  # the lowest point of the tilted cup sets the height
+        spout = R @ (top + 0.5 * P.CUP_INNER_RADIUS * closing)  # between the lip and the mouth's centre
+        # High enough for the tilted cup's lowest point and for the upright cup's bottom to clear the rims.
+        z = max(CONTAINER_HEIGHT + LIP_CLEARANCE - low, CONTAINER_HEIGHT + GRASP_HEIGHT + CARRY_CLEARANCE)
+        pos = np.array([target_xy[0] - spout[0], target_xy[1] - spout[1], z])
+        upright = self.grasp_quat(yaw)
+        return pos, upright, quat_multiply(tilt, upright), yaw
+
+    def oracle(self) -> KeypointSequence | None:
+        if self.success():
+            return None
+        if actor_pose(self.cup).rotation[2, 2] < 0.9:  # knocked over: nothing left to pour
+            return None
+        return self.pour_action(actor_pose(self.target).position[:2])
+
+    def pour_action(self, target_xy: np.ndarray) -> KeypointSequence:
+        """Pick the cup up from the side, pour over ``target_xy``, set the cup back down."""
+        cup = actor_pose(self.cup)
+        yaw = self.grasp_yaw(cup.position)
+        q = self.grasp_quat(yaw)
+        grasp = self.grasp_position(cup, yaw)
+        pour, q_up, q_tilt, _ = self.pour_pose(np.asarray(target_xy, dtype=np.float64))
+        lift = np.array([grasp[0], grasp[1], pour[2]])
+        above = grasp + [0, 0, 0.1]
+        kp = Keypoint
+        return KeypointSequence((
+            kp(above, q, gripper=GRIPPER_OPEN),
+            kp(grasp, q, gripper=GRIPPER_CLOSED),
+            kp(lift, q, gripper=GRIPPER_CLOSED, straight=True),
+            kp(pour, q_up, gripper=GRIPPER_CLOSED),
+            kp(pour, q_tilt, gripper=GRIPPER_CLOSED, straight=True),
+            kp(pour, q_up, gripper=GRIPPER_CLOSED, straight=True),
+            kp(grasp + [0, 0, 0.005], q, gripper=GRIPPER_OPEN),
+            kp(above, q, gripper=GRIPPER_OPEN, straight=True),
+        ))

@@ -1,0 +1,199 @@
+"""6-DoF tasks: what scores as failure, particle counting, articulation state read from the simulator.
+
+(tests/test_tasks.py already runs one oracle episode per registered task, these included.)
+"""
+
+import numpy as np
+import pytest
+import sapien
+import torch
+
+from cliport6d.sim import particles as P
+from cliport6d.sim.objects import actor_pose
+from cliport6d.sim.robot import Executor
+from cliport6d.task import SEEN_COLORS, UNSEEN_COLORS, episode_seed, make_task, rgba
+
+
+@pytest.fixture(scope="module")
+def envs():
+    made = {}
+
+    def get(name, split="train"):
+        if (name, split) not in made:
+            env = make_task(name, split=split)
+            made[(name, split)] = (env, Executor(env))
+        return made[(name, split)]
+
+    yield get
+    for env, _ in made.values():
+        env.close()
+
+
+def base_color(actor) -> list[float]:
+    rb = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
+    return list(rb.render_shapes[0].material.base_color)
+
+
+# ---- pouring -------------------------------------------------------------------------------------------
+POUR = "pour-water-color-seen-colors"
+
+
+def test_pour_instruction_names_the_target_container(envs):
+    env, _ = envs(POUR)
+    for seed in range(3):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        colour = u.episode_info()["target_color"]
+        assert u.instruction() == f"pour the water into the {colour} container"
+        # The container the task scores is the one of that colour in the rendered scene, and it is unique.
+        assert base_color(u.target) == pytest.approx(rgba(colour), abs=1e-6)
+        others = [base_color(c) for c in u.containers if c is not u.target]
+        assert all(np.abs(np.array(o) - rgba(colour)).max() > 1e-3 for o in others)
+
+
+def test_pour_unseen_variant_names_unseen_colours_at_test(envs):
+    env, _ = envs("pour-water-color-unseen-colors", "test")
+    for i in range(3):
+        env.reset(seed=episode_seed("test", i))
+        assert env.unwrapped.episode_info()["target_color"] in UNSEEN_COLORS
+    env, _ = envs("pour-water-color-unseen-colors", "train")
+    env.reset(seed=0)
+    assert env.unwrapped.episode_info()["target_color"] in SEEN_COLORS
+
+
+def test_particles_are_counted_where_they_lie(envs):
+    env, ex = envs(POUR)
+    env.reset(seed=1)
+    u = env.unwrapped
+    n = u.n_particles
+    target, other = actor_pose(u.target), actor_pose(u.containers[1])
+    lattice = P.lattice_in_cylinder(n, u.particle_radius, 0.045, 0.008)
+    k = int(0.5 * n)  # below the success fraction
+    xyz = np.vstack([lattice[:k] + target.position, lattice[k:] - lattice[k] + other.position + [0, 0, lattice[k, 2]]])
+    P.set_particle_positions(u.particles, xyz)
+    ex.hold(0.5)  # let physics run: the spheres stay where they were put
+    assert u.particles_in(u.target).sum() == k
+    assert u.particles_in(u.containers[1]).sum() == n - k
+    assert u.fraction_in_target() == pytest.approx(k / n)
+    assert not u.success() and u.reward() == pytest.approx(0.5 * (k / n) / u.success_fraction)
+    # Particles above the rim or just outside the wall do not count.
+    P.set_particle_positions(u.particles[:2], [target.position + [0, 0, 0.2], target.position + [0.075, 0, 0.01]])
+    assert u.particles_in(u.target).sum() == k - 2
+    # Enough of them in the target is success.
+    P.set_particle_positions(u.particles, lattice + target.position)
+    assert u.success() and u.reward() == 1.0
+
+
+def test_pouring_beside_the_target_fails(envs):
+    env, ex = envs(POUR)
+    env.reset(seed=0)
+    u = env.unwrapped
+    centres = [actor_pose(c).position[:2] for c in u.containers] + [actor_pose(u.cup).position[:2]]
+    # A free spot on the table, clear of every container and the cup, in reach.
+    grid = [np.array([x, y]) for x in np.linspace(-0.22, 0.02, 9) for y in np.linspace(-0.22, 0.22, 13)]
+    beside = max(grid, key=lambda p: min(np.linalg.norm(p - c) for c in centres))
+    assert min(np.linalg.norm(beside - c) for c in centres) > 0.1
+    res = ex.execute(u.pour_action(beside))
+    assert res.ok, res.reason
+    assert u.fraction_in_target() == 0.0
+    assert not u.success()
+    # Grasping and lifting the cup earned its partial credit, pouring nothing into the target did not.
+    assert u.reward() == pytest.approx(0.4)
+
+
+# ---- drawers ---------------------------------------------------------------------------------------------
+def test_drawer_instruction_names_an_existing_drawer(envs):
+    for name in ("open-drawer", "close-drawer"):
+        env, _ = envs(name)
+        env.reset(seed=3)
+        u = env.unwrapped
+        drawer = u.episode_info()["drawer"]
+        assert u.instruction() == f"{u.action} the {drawer} drawer"
+        assert f"cabinet_drawer_{drawer}" in u.cabinet.articulation.links_map
+        assert f"cabinet_drawer_{drawer}" in u.segmentation_ids()
+
+
+def test_drawer_state_is_read_from_the_simulator(envs):
+    env, ex = envs("open-drawer")
+    env.reset(seed=2)
+    u = env.unwrapped
+    art = u.cabinet.articulation
+    names = u.cabinet.names
+    # Teleport the joints, let physics run, compare the task's view with the articulation's joints.
+    art.set_qpos(torch.tensor([[0.05, 0.11, 0.17]]))
+    ex.hold(0.5)
+    q_sim = art.get_qpos()[0].numpy()
+    q_task = u.drawer_qpos()
+    assert [q_task[n] for n in names] == pytest.approx(q_sim.tolist(), abs=1e-6)
+    assert q_sim == pytest.approx([0.05, 0.11, 0.17], abs=2e-3)  # passive joints stay where they are left
+    # The handle the oracle aims at moves with the drawer's link as simulated.
+    for k, n in enumerate(names):
+        link = u.cabinet.links[n]
+        p = link.pose
+        link_pose = sapien.Pose(p.p[0].numpy(), p.q[0].numpy())
+        spec = u.cabinet.spec
+        hz = spec.drawer_height / 2 - (spec.wall / 4 + spec.gap)
+        expected = (link_pose * sapien.Pose([spec.handle_standoff, 0, hz])).p
+        assert u.cabinet.handle_position(n) == pytest.approx(expected, abs=1e-4)
+    # Success follows the simulated joints: named drawer open, the others back where they started.
+    target = u.target_name
+    u.cabinet.set_qpos({n: (0.14 if n == target else 0.0) for n in names})
+    ex.hold(0.2)
+    assert u.success()
+    other = next(n for n in names if n != target)
+    u.cabinet.set_qpos({other: 0.06})
+    ex.hold(0.2)
+    assert not u.success()
+
+
+def test_opening_the_wrong_drawer_fails(envs):
+    env, ex = envs("open-drawer")
+    env.reset(seed=0)
+    u = env.unwrapped
+    wrong = next(n for n in u.cabinet.names if n != u.target_name)
+    res = ex.execute(u.drawer_action(wrong, 0.15))
+    assert res.ok, res.reason
+    q = u.drawer_qpos()
+    assert q[wrong] > 0.1  # the action did what it was told...
+    assert q[u.target_name] < 0.01
+    assert not u.success() and u.reward() == 0.0  # ...which earns nothing: wrong handle, wrong drawer
+
+
+def test_closing_the_wrong_drawer_fails(envs):
+    env, ex = envs("close-drawer")
+    env.reset(seed=1)
+    u = env.unwrapped
+    start = u.drawer_qpos()
+    assert start[u.target_name] > 0.1 and sum(start.values()) == pytest.approx(start[u.target_name])
+    wrong = "top" if u.target_name != "top" else "bottom"  # nothing open above it to reach past
+    u.cabinet.set_qpos({wrong: 0.13})  # open another drawer, then close it instead of the named one
+    u.start_qpos[wrong] = 0.13
+    res = ex.execute(u.drawer_action(wrong, 0.0))
+    assert res.ok, res.reason
+    assert u.drawer_qpos()[wrong] < 0.02
+    assert not u.success() and u.reward() == 0.0
+
+
+# ---- door --------------------------------------------------------------------------------------------------
+def test_door_angle_is_read_from_the_simulator(envs):
+    env, ex = envs("open-door")
+    env.reset(seed=1)
+    u = env.unwrapped
+    cb = u.cupboard
+    assert u.instruction() == "open the door" and u.door_angle() == pytest.approx(0.0, abs=1e-4)
+    side = cb.hinge_side
+    cb.articulation.set_qpos(torch.tensor([[side * 0.5]]))
+    ex.hold(0.3)
+    assert u.door_angle() == pytest.approx(abs(float(cb.articulation.get_qpos()[0, 0])), abs=1e-6)
+    assert u.door_angle() == pytest.approx(0.5, abs=0.02)  # a passive hinge stays where it is left
+    assert not u.success()  # 29 deg < 45 deg
+    # The handle the oracle aims at moves with the door link as simulated.
+    p = cb.door.pose
+    link = sapien.Pose(p.p[0].numpy(), p.q[0].numpy())
+    s = cb.spec
+    door_w = s.width - 2 * s.wall - 2 * s.gap
+    expected = (link * sapien.Pose([s.handle_standoff, -side * (door_w - s.handle_inset), 0.0])).p
+    assert cb.handle_position() == pytest.approx(expected, abs=1e-4)
+    cb.set_angle(1.0)
+    ex.hold(0.2)
+    assert u.success()
