@@ -9,9 +9,7 @@ cliport3 cameras at 640 x 480) onto CLIPort's 320 x 160 grid. Prints a markdown 
 from __future__ import annotations
 
 import argparse
-import json
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -72,12 +70,9 @@ def main() -> None:
     for r in rows:
         print(f"| {r['rig']} | {r['cameras']} | {r['resolution']} | {r['points']} | {r['capture_ms']:.0f} | "
               f"{r['fuse_ms']:.1f} | {r['reference_ms']:.1f} | {r['speedup']:.1f}x | {r['height_agreement']:.4f} |")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(rows, indent=2))
-    tmp.replace(out)
-    print(f"\nwrote {out}")
+    from cliport6d.io import write_json_atomic
+
+    print(f"\nwrote {write_json_atomic(args.out, rows)}")
 
 
 if __name__ == "__main__":

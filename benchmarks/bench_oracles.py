@@ -11,9 +11,7 @@ from __future__ import annotations
 
 import argparse
 import collections
-import json
 import time
-from pathlib import Path
 
 from tqdm import tqdm
 
@@ -66,12 +64,9 @@ def main() -> None:
     for r in rows:
         fails = ", ".join(f"{k} x{v}" for k, v in r["failures"].items()) or "-"
         print(f"| {r['task']} | {r['success'] * 100:.0f}% | {r['mean_steps']:.2f} | {r['mean_keypoints']:.2f} | {r['episodes_per_min']:.1f} | {fails} |")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_suffix(".tmp")
-    tmp.write_text(json.dumps(rows, indent=2))
-    tmp.replace(out)
-    print(f"\nwrote {out}")
+    from cliport6d.io import write_json_atomic
+
+    print(f"\nwrote {write_json_atomic(args.out, rows)}")
 
 
 if __name__ == "__main__":

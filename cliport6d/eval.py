@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import collections
 import json
-import os
 import re
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from cliport6d.data.labels import LabelSpec
+from cliport6d.io import write_json_atomic
 from cliport6d.models import CheckpointError, load_checkpoint
 from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
 from cliport6d.rollout import run_episode
@@ -132,10 +132,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
                       "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
                       "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
                       "summary": summary, "episodes": episodes, "config": OmegaConf.to_container(cfg, resolve=True)}
-            path = out_dir / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
-            tmp = path.with_name(f".{path.name}.tmp")
-            tmp.write_text(json.dumps(result, indent=1))
-            os.replace(tmp, path)
+            path = write_json_atomic(out_dir / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name), result)
             written.append(path)
             print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
                   f"success {summary['success_rate']:.2f} -> {path}")

@@ -8,10 +8,12 @@ are marked. Only the checkpoint each row was reported with is shown (test split 
 from __future__ import annotations
 
 import csv
+import io
 import json
-import os
 from pathlib import Path
 from typing import Iterable
+
+from cliport6d.io import write_text_atomic
 
 
 def load_results(folders: Iterable[str | Path], split: str) -> list[dict]:
@@ -72,11 +74,7 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
         md.append(f"| {name} | " + " | ".join(cells) + " |")
     md += ["", "Episodes per cell: " + ", ".join(sorted({str(r['summary']['n_episodes']) for r in results})) + ".",
            "Sources: " + ", ".join(sorted({str(Path(r['_file']).parent) for r in results})) + "."]
-    md_path = out / "report.md"
-    tmp = out / ".report.md.tmp"
-    tmp.write_text("\n".join(md) + "\n")
-    os.replace(tmp, md_path)
-    with open(out / ".report.csv.tmp", "w", newline="") as f:
-        csv.writer(f).writerows(csv_rows)
-    os.replace(out / ".report.csv.tmp", out / "report.csv")
-    return md_path
+    buf = io.StringIO()
+    csv.writer(buf).writerows(csv_rows)
+    write_text_atomic(out / "report.csv", buf.getvalue())
+    return write_text_atomic(out / "report.md", "\n".join(md) + "\n")

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 from typing import Iterable, Sequence
 
-import numpy as np
 import torch
 
 from cliport6d.actions import KeypointSequence

@@ -9,7 +9,6 @@ from __future__ import annotations
 import collections
 import json
 import multiprocessing as mp
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -18,6 +17,7 @@ from tqdm import tqdm
 
 from cliport6d.data.episodes import EpisodeFileError, check_episode, episode_path, write_episode
 from cliport6d.data.labels import LabelSpec, encode
+from cliport6d.io import write_json_atomic
 from cliport6d.task import episode_seed
 
 
@@ -129,9 +129,7 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
         else:
             report.failed[seed] = why
             failed[str(seed)] = why
-            tmp = failed_file.with_suffix(".tmp")
-            tmp.write_text(json.dumps(failed, indent=1, sort_keys=True))
-            os.replace(tmp, failed_file)
+            write_json_atomic(failed_file, dict(sorted(failed.items())))
 
     if need > 0:
         if workers <= 1:
