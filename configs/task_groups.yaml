@@ -16,3 +16,4 @@ sixdof:
   - pour-water-color-seen-colors
   - open-drawer
   - close-drawer
+  - open-door

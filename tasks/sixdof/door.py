@@ -33,8 +33,9 @@ class OpenDoor(Task):
     bar handle near its free edge, 30 x 20 x 39.5 cm) facing the robot; the door starts closed.
 
     **Randomisations:** the hinge side (left / right), the cupboard's position (front at x in
-    [0.0, 0.04], y in [-0.1, 0.1]) and yaw (turned 5-20 deg towards the hinge side, so the arm
-    swings the door away from its wrist limits), the door's colour shade.
+    [0.0, 0.04], y in [-0.1, 0.1]) and yaw (front square to the line from the robot base to the
+    handle, turned a further 5-20 deg towards the hinge side, so the wrist swings away from its
+    joint limits as the door opens), the door's colour shade.
 
     **Instruction:** "open the door".
 

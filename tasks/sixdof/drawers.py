@@ -17,10 +17,17 @@ SIDE_QUAT = euler_to_quat(np.array([0.0, -np.pi / 2, 0.0]))
 # The Panda's wrist is near its joint limits when the tool points straight away from the base; the
 # oracle turns the tool (about the vertical bar) until it is this far from that direction.
 MIN_RADIAL_OFFSET = np.deg2rad(30.0)
-PRE_GRASP = 0.08      # metres above the bar before descending onto it (the fingers straddle the bar
-                      # and its posts; an approach along the tool axis would start too near the robot)
-BACK_OFF = 0.05       # metres back along the tool axis after releasing (fingertips clear the bar)
-OPEN_GOAL = 0.15      # metres the oracle pulls a drawer out to
+# Before closing on the bar the TCP waits PRE_GRASP_UP above and PRE_GRASP_BACK behind it (along the
+# tool axis), then moves onto it in a straight line: the fingers pass behind the bar's top and stay
+# clear of the handle above (handles are 7 cm long on a 12 cm pitch); straight back would start
+# too near the robot.
+PRE_GRASP_UP = 0.055
+PRE_GRASP_BACK = 0.04
+# Metres back along the tool axis after releasing: an opened drawer's handle stands out in front of
+# the others, so the fingertips need only clear it (near the robot, where the arm has little room);
+# after closing one, the fingers must also clear the handles above before the arm goes home.
+BACK_OFF = {"open": 0.035, "close": 0.08}
+OPEN_GOAL = 0.14      # metres the oracle pulls a drawer out to
 MOVED = 0.02          # a drawer that moved more than this was disturbed
 
 
@@ -47,7 +54,7 @@ class DrawerTask(Task):
 
     def _load_objects(self, rng, options):
         self.target_name = str(rng.choice(DRAWER_NAMES))
-        front_x = float(rng.uniform(-0.04, 0.02))
+        front_x = float(rng.uniform(-0.03, 0.03))
         y = float(rng.uniform(-0.12, 0.12))
         dyaw = float(rng.uniform(-np.deg2rad(20), np.deg2rad(20)))
         yaw = np.pi + dyaw  # front faces the robot
@@ -58,7 +65,7 @@ class DrawerTask(Task):
         self.cabinet = build_cabinet(self.scene, "cabinet", pose, SPEC, body_color=body)
         if self.action == "close":
             self.start_qpos = {n: 0.0 for n in DRAWER_NAMES}
-            self.start_qpos[self.target_name] = float(rng.uniform(0.12, 0.16))
+            self.start_qpos[self.target_name] = float(rng.uniform(0.10, 0.15))
         else:
             self.start_qpos = {n: 0.0 for n in DRAWER_NAMES}
         self.episode = {"drawer": self.target_name, "action": self.action,
@@ -118,11 +125,11 @@ class DrawerTask(Task):
         tool = np.array([np.cos(yaw), np.sin(yaw), 0.0])
         kp = Keypoint
         return KeypointSequence((
-            kp(bar + [0.0, 0.0, PRE_GRASP], q, gripper=GRIPPER_OPEN),
+            kp(bar + [0.0, 0.0, PRE_GRASP_UP] - PRE_GRASP_BACK * tool, q, gripper=GRIPPER_OPEN),
             kp(bar, q, gripper=GRIPPER_CLOSED, straight=True),    # onto the bar, then close
             kp(goal, q, gripper=GRIPPER_CLOSED, straight=True),   # along the joint axis, holding the handle
             kp(goal, q, gripper=GRIPPER_OPEN),
-            kp(goal - BACK_OFF * tool, q, gripper=GRIPPER_OPEN),
+            kp(goal - BACK_OFF[self.action] * tool, q, gripper=GRIPPER_OPEN),
         ))
 
     def oracle(self) -> KeypointSequence | None:
@@ -140,7 +147,7 @@ class OpenDrawer(DrawerTask):
     vertical bar handles, 36 x 22 x 41.5 cm) facing the robot; all drawers start closed.
 
     **Randomisations:** which drawer is named (top / middle / bottom), the cabinet's position
-    (front at x in [-0.04, 0.02], y in [-0.12, 0.12]) and yaw (+-20 deg), its wood shade.
+    (front at x in [-0.03, 0.03], y in [-0.12, 0.12]) and yaw (+-20 deg), its wood shade.
 
     **Instruction:** "open the {top|middle|bottom} drawer".
 
@@ -149,8 +156,8 @@ class OpenDrawer(DrawerTask):
     named drawer's handle has been grasped (kept for the episode) + 0.5 x progress towards the
     threshold (0 if another drawer was disturbed). ``max_steps`` = 2.
 
-    **Oracle** (one action, 5 keypoints): above the handle (tool horizontal), down onto the bar
-    and close, pull along the joint axis to 0.15 m (straight line), open, back off.
+    **Oracle** (one action, 5 keypoints): above and behind the handle (tool horizontal), onto the
+    bar and close, pull along the joint axis to 0.14 m (straight line), open, back off.
     """
 
     action = "open"
@@ -160,7 +167,7 @@ class OpenDrawer(DrawerTask):
 class CloseDrawer(DrawerTask):
     """Close the named (open) drawer of a three-drawer cabinet.
 
-    **Scene:** as open-drawer; the named drawer starts open by 0.12-0.16 m, the others closed.
+    **Scene:** as open-drawer; the named drawer starts open by 0.10-0.15 m, the others closed.
 
     **Randomisations:** which drawer is named, its initial opening, the cabinet's position and yaw,
     its wood shade.
@@ -171,7 +178,7 @@ class CloseDrawer(DrawerTask):
     other drawer moved more than 2 cm. **Reward:** 1 on success; otherwise 0.3 once its handle has
     been grasped + 0.5 x progress (0 if another drawer was disturbed). ``max_steps`` = 2.
 
-    **Oracle** (one action, 5 keypoints): above the handle, down onto the bar and close, push along
+    **Oracle** (one action, 5 keypoints): above and behind the handle, onto the bar and close, push along
     the joint axis to 0 m, open, back off.
     """
 
