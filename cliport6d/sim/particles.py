@@ -1,10 +1,10 @@
 """Liquids as rigid spheres, the graspable cups that hold them, and counting which container holds them.
 
 Water is ``n`` small rigid spheres (VLMbench pours spheres too). The platform notes measured 50
-spheres of 6 mm at ~2500 physics steps/s, 100 at ~600, 200 at ~160 in a bare scene; in a pouring
-episode (Panda holding the cup, 15 solver iterations, ~1900 physics steps) 40 spheres of 5 mm
-take an oracle episode from ~2 s of physics without water to ~3 s on an idle 2-core CPU (5-8 s when
-the cores are shared). So the tasks default to 40 spheres and keep count and radius configurable.
+spheres of 6 mm at ~2500 physics steps/s, 100 at ~600, 200 at ~160 in a bare scene. In the pouring
+task the oracle's action (grasp, carry, tilt, set down, home: ~365 control steps) costs 1.2 s of
+CPU time with one sphere, 1.9 s with 40 spheres of 5 mm and 3.1 s with 100 (wall time is 2-3x that
+when the two cores are shared). The tasks default to 40 and keep count and radius configurable.
 Cost control: each sphere and each shape that holds them gets a small contact offset (PhysX pairs
 shapes within the sum of their offsets; ManiSkill's 2 cm default makes every sphere in a cup touch
 every wall), and positions are read straight from the SAPIEN entities (no per-actor tensor round

@@ -52,9 +52,9 @@ class PourWaterColor(Task):
     """Pour the water from the cup into the container of the named colour.
 
     **Scene:** a graspable cup (5.8 cm wide, 11 cm tall, grippy) holding ``n_particles`` rigid
-    spheres of ``particle_radius`` (the "water"; default 40 x 5 mm: on 2 CPU cores the spheres
-    roughly double an episode's physics time, ~100 would triple it again), and 2-3 static open
-    containers (13 cm wide, 4 cm tall) of distinct colours.
+    spheres of ``particle_radius`` (the "water"; default 40 x 5 mm: the oracle's action then costs
+    1.9 s of CPU time instead of 1.2 s without water, 3.1 s with 100; see ``cliport6d.sim.particles``),
+    and 2-3 static open containers (13 cm wide, 4 cm tall) of distinct colours.
 
     **Randomisations:** the number of containers, their colours (the named one and the distractors
     from the variant's goal colours for the split), positions of cup and containers, the cup's yaw.
