@@ -1,7 +1,7 @@
 """Speed and memory of the model at CLIPort's full size, against CLIPort-style transports.
 
     .venv/bin/python benchmarks/bench_model.py [--out benchmarks/results/model.json] [--batch 1 8]
-        [--variants loop conv unfold fft fft_bf16 features features_bf16] [--steps 1]
+        [--variants loop conv unfold fft fft_bf16 features features_bf16] [--steps 1] [--threads N]
 
 Full size: configs/model/cliport.yaml (two streams, CLIP RN50 with random frozen weights, ResNet
 widths 64..1024) on configs/mode/planar.yaml (320 x 160 cells of 3.125 mm, 36 rotations, crop 64).
@@ -15,8 +15,8 @@ Each variant runs in its own subprocess so its peak resident memory is its own:
 * ``*_bf16``: ``precision: bf16`` (bfloat16 autocast of the conv streams);
 * ``features*``: ``query_rotation: features``, the named approximation (query network once, its
   features rotated). The cost of each approximation (``features``, ``bf16``) is measured against
-  the exact fp32 model with the same weights: relative error of the transport volume and
-  agreement of the pick / place argmax.
+  the exact fp32 model with the same weights: relative error of the transport volume and the rank
+  of the exact pick / place argmax among the approximation's scores.
 
 Timings: a training step (forward + backward + Adam step) split into encoding (frozen CLIP + text),
 attention (fwd + bwd) and transport (fwd + bwd), per sample; inference = ``model.act`` at batch 1.
@@ -98,13 +98,13 @@ def loop_transport_logits(model, scene, index, pivots) -> torch.Tensor:
     from cliport6d.models.transport import rotated_crops
 
     tr = model.decoder.transport
-    key = tr.key(scene.rgbd, scene.clip, scene.lang).float()
+    key = tr.key(scene.rgbd, scene.clip, scene.lang).float().contiguous()  # as correlate(): dense NCHW
     kd, h = tr.kernel_dim, tr.crop_size
     src = scene.rgbd[index]
     out = []
     for r in range(tr.n_rotations):
         crop = rotated_crops(src, pivots, tr.angles[r:r + 1], h)[:, 0]
-        q = tr.query_net(crop, scene.clip_fn(crop[:, :3]), scene.lang[index])[:, :kd].float()
+        q = tr.query_net(crop, scene.clip_fn(crop[:, :3]), scene.lang[index])[:, :kd].float().contiguous()
         logits = [F.conv2d(F.pad(key[i:i + 1, :kd], (h // 2, h - 1 - h // 2, h // 2, h - 1 - h // 2)), q[n:n + 1])
                   for n, i in enumerate(index.tolist())]
         out.append(torch.cat(logits))
@@ -167,9 +167,17 @@ def approximation_cost(model_cfg: dict, mode_cfg: dict, changes: dict) -> dict:
             out.append((att, vol))
         (ae, ve), (aa, va) = out
         errors.append(float((va - ve).norm() / ve.norm()))
-        pick.append(int(ae.flatten().argmax() == aa.flatten().argmax()))
-        place.append(int(ve.flatten().argmax() == va.flatten().argmax()))
-    return {"transport_rel_error": sum(errors) / 3, "pick_argmax_agreement": sum(pick) / 3, "place_argmax_agreement": sum(place) / 3}
+        pick.append(_percentile_of_exact_argmax(ae, aa))
+        place.append(_percentile_of_exact_argmax(ve, va))
+    return {"transport_rel_error": sum(errors) / 3, "pick_argmax_percentile": sum(pick) / 3,
+            "place_argmax_percentile": sum(place) / 3}
+
+
+def _percentile_of_exact_argmax(exact: torch.Tensor, approx: torch.Tensor) -> float:
+    """Where the exact model's best cell ranks in the approximation's scores: 1.0 = also its best;
+    meaningful even for the near-flat maps of random weights, where argmax agreement is a coin toss."""
+    e, a = exact.flatten(), approx.flatten()
+    return float((a < a[e.argmax()]).float().mean())
 
 
 def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
@@ -188,7 +196,8 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
         infer.append(time.perf_counter() - t)
     result["infer_s"] = min(infer[1:])
     result["infer_peak_gb"] = peak_rss_gb()
-    opt = torch.optim.Adam(model.trainable_parameters(), lr=1e-4)
+    # fused: the default (foreach) CPU Adam takes ~40 ms per million parameters here, fused ~7
+    opt = torch.optim.Adam(model.trainable_parameters(), lr=1e-4, fused=True)
     model.train()
     for b in batch_sizes:
         batch = synthetic_batch(model, b)
@@ -241,8 +250,8 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
         if "approximation" in r:
             a = r["approximation"]
             lines.append(f"Approximation `{r['variant']}` vs exact fp32, same (random) weights, 3 scenes: transport volume "
-                         f"relative error {a['transport_rel_error']:.3f}, pick argmax agreement {a['pick_argmax_agreement']:.0%}, "
-                         f"place argmax agreement {a['place_argmax_agreement']:.0%}")
+                         f"relative error {a['transport_rel_error']:.3f}; the exact argmax ranks at percentile "
+                         f"{a['pick_argmax_percentile']:.4f} (pick) / {a['place_argmax_percentile']:.4f} (place) of the approximation's scores")
     return "\n".join(lines)
 
 
@@ -252,14 +261,18 @@ def main() -> None:
     ap.add_argument("--batch", type=int, nargs="+", default=[1])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     ap.add_argument("--steps", type=int, default=1, help="timed training steps per batch size (after one warm-up)")
+    ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     ap.add_argument("--worker", choices=list(VARIANTS), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
     if args.worker:
         print(json.dumps(worker(args.worker, args.batch, args.steps)))
         return
     results = []
     for variant in args.variants:
-        cmd = [sys.executable, __file__, "--worker", variant, "--steps", str(args.steps), "--batch", *map(str, args.batch)]
+        cmd = [sys.executable, __file__, "--worker", variant, "--steps", str(args.steps), "--batch", *map(str, args.batch),
+               "--threads", str(torch.get_num_threads())]
         proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode:
             sys.exit(f"variant {variant} failed:\n{proc.stderr[-3000:]}")

@@ -14,6 +14,8 @@ cliport-planar-unseen:
   - packing-shapes
 sixdof:
   - pour-water-color-seen-colors
+  - pour-water-size
+  - pour-water-relative
   - open-drawer
   - close-drawer
   - open-door

@@ -61,6 +61,36 @@ def test_pour_unseen_variant_names_unseen_colours_at_test(envs):
     assert env.unwrapped.episode_info()["target_color"] in SEEN_COLORS
 
 
+def test_pour_size_names_the_container_of_that_size(envs):
+    env, _ = envs("pour-water-size")
+    asked = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        which = u.episode_info()["target_size"]
+        asked.add(which)
+        assert u.instruction() == f"pour the water into the {which} container"
+        r_target, r_other = (u.container_radii[id(c)] for c in u.containers)
+        assert (r_target > r_other) == (which == "larger") and abs(r_target - r_other) > 0.01
+        # Same colour: size is the only cue.
+        assert base_color(u.containers[0]) == pytest.approx(base_color(u.containers[1]), abs=1e-6)
+    assert asked == {"larger", "smaller"}
+
+
+def test_pour_relative_names_the_neighbour_on_that_side(envs):
+    env, _ = envs("pour-water-relative")
+    for seed in range(6):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        info = u.episode_info()
+        assert base_color(u.reference) == pytest.approx(rgba(info["reference_color"]), abs=1e-6)
+        ys = sorted(actor_pose(c).position[1] for c in u.containers)
+        ref_y, target_y = actor_pose(u.reference).position[1], actor_pose(u.target).position[1]
+        assert ref_y == ys[1]  # the reference is the middle one
+        assert (target_y > ref_y) == (info["side"] == "left")  # the robot faces +x: its left is +y
+        assert min(np.diff(ys)) >= u.MIN_GAP
+
+
 def test_particles_are_counted_where_they_lie(envs):
     env, ex = envs(POUR)
     env.reset(seed=1)

@@ -80,6 +80,12 @@ def _unravel(flat: torch.Tensor, shape: tuple[int, ...]) -> list[torch.Tensor]:
 
 
 class KeypointDecoder(nn.Module):
+    """Attention, transport and pose heads run as a keypoint sequence (module docstring).
+
+    With ``pick_yaw`` off keypoint 0's yaw is 0 at inference, so later yaws come out relative to
+    the pick's (CLIPort's suction convention); training still uses the labelled differences.
+    """
+
     def __init__(self, attention: Attention, transport: Transport, heads: PoseHeads | None, max_keypoints: int,
                  n_rotations: int) -> None:
         super().__init__()

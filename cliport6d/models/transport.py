@@ -93,7 +93,9 @@ def correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, meth
     * kernel[n, r, c, i, j]`` (zero outside the map). Always computed in float32 (autocast off).
     """
     with torch.autocast(key.device.type, enabled=False):
-        return _correlate(key.float(), kernel.float(), index, method)
+        # Dense NCHW: the streams hand over channels-last maps, which send F.conv2d with a 64 x 64
+        # kernel down a path ~20x slower (and the FFT and unfold gain nothing from them).
+        return _correlate(key.float().contiguous(), kernel.float().contiguous(), index, method)
 
 
 def _correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, method: str) -> torch.Tensor:

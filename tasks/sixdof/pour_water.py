@@ -91,23 +91,35 @@ class PourWaterColor(Task):
         if len(others) < n_containers - 1:
             others += [c for c in COLORS if c not in palette]
         distract = rng.choice(others, n_containers - 1, replace=False).tolist()
-        colors = [target_c] + distract
-        radii = [P.CUP_INNER_RADIUS + P.CUP_WALL + 0.03] + [CONTAINER_RADIUS + 0.02] * n_containers
-        xy = sample_layout(rng, radii, margin=0.02, x_range=(-0.29, 0.09), y_range=(-0.28, 0.28))
+        radii = [CONTAINER_RADIUS] * n_containers
+        self._build(rng, [target_c] + distract, radii, self._layout(rng, radii))
+        self.episode.update(target_color=target_c, distractor_colors=distract)
+
+    def _layout(self, rng, radii) -> np.ndarray:
+        """(1 + N, 2) xy: the cup first, then the containers."""
+        cup_r = P.CUP_INNER_RADIUS + P.CUP_WALL + 0.03
+        return sample_layout(rng, [cup_r] + [r + 0.02 for r in radii], margin=0.02, x_range=(-0.29, 0.09),
+                             y_range=(-0.28, 0.28))
+
+    def _build(self, rng, colors: list[str], radii: list[float], xy: np.ndarray) -> None:
+        """The cup at ``xy[0]``, containers of ``colors`` / ``radii`` at ``xy[1:]`` (the first is the
+        target), the particles."""
         self.cup_xy = xy[0]
         self.cup_yaw = float(rng.uniform(-np.pi, np.pi))
         self.cup = P.build_cup(self.scene, CUP_COLOR, "cup", Pose([*xy[0], 0.0], [1, 0, 0, 0]))
         self.containers = [
-            build_bowl(self.scene, CONTAINER_RADIUS, CONTAINER_HEIGHT, rgba(c), f"container{i}", Pose([*p, 0.0], [1, 0, 0, 0]),
+            build_bowl(self.scene, r, CONTAINER_HEIGHT, rgba(c), f"container{i}", Pose([*p, 0.0], [1, 0, 0, 0]),
                        wall=CONTAINER_WALL, segments=20)
-            for i, (c, p) in enumerate(zip(colors, xy[1:]))
+            for i, (c, r, p) in enumerate(zip(colors, radii, xy[1:]))
         ]
+        self.container_radii = dict(zip((id(c) for c in self.containers), radii))
         for c in self.containers:
             P.set_contact_offset(c, P.CONTAINER_CONTACT_OFFSET)
         self.particles = P.build_particles(self.scene, self.n_particles, self.particle_radius, WATER_COLOR)
         self.target = self.containers[0]
-        self.episode = {"target_color": target_c, "distractor_colors": distract, "n_containers": n_containers,
-                        "n_particles": self.n_particles, "particle_radius": self.particle_radius}
+        self.episode = {"n_containers": len(colors), "container_colors": list(colors),
+                        "container_radii": [float(r) for r in radii], "n_particles": self.n_particles,
+                        "particle_radius": self.particle_radius}
 
     def _initialize_objects(self, rng, options):
         import sapien
@@ -124,8 +136,9 @@ class PourWaterColor(Task):
 
     def particles_in(self, container) -> np.ndarray:
         """(N,) bool: particles inside ``container`` (within its inner radius, below its rim + 1 cm)."""
+        radius = self.container_radii[id(container)]
         return P.inside_cylinder(P.particle_positions(self.particles), actor_pose(container),
-                                 CONTAINER_RADIUS - CONTAINER_WALL / 2, 0.0, CONTAINER_HEIGHT + 0.01)
+                                 radius - CONTAINER_WALL / 2, 0.0, CONTAINER_HEIGHT + 0.01)
 
     def fraction_in_target(self) -> float:
         return float(self.particles_in(self.target).mean()) if self.particles else 0.0
@@ -213,3 +226,68 @@ class PourWaterColor(Task):
             kp(grasp + [0, 0, 0.005], q, gripper=GRIPPER_OPEN),
             kp(above, q, gripper=GRIPPER_OPEN, straight=True),
         ))
+
+
+@register_task("pour-water-size")
+class PourWaterSize(PourWaterColor):
+    """Pour the water into the larger (or the smaller) of two containers of one colour.
+
+    **Scene:** as ``pour-water-color``, with two containers of the same colour (from the seen
+    colours) whose radii differ: one from ``SMALL_RADII``, one from ``LARGE_RADII`` (metres), so
+    size is the only cue. **Randomisations:** which size is asked for, both radii, the colour, the
+    positions, the cup's yaw. **Instruction:** "pour the water into the {larger|smaller} container".
+    **Success / reward / oracle:** as ``pour-water-color``, for the named container.
+    """
+
+    SMALL_RADII = (0.05, 0.056)
+    LARGE_RADII = (0.072, 0.08)
+
+    def _load_objects(self, rng, options):
+        colour = str(rng.choice(list(goal_colors("seen", self.split))))
+        which = str(rng.choice(["larger", "smaller"]))
+        small, large = float(rng.uniform(*self.SMALL_RADII)), float(rng.uniform(*self.LARGE_RADII))
+        radii = [large, small] if which == "larger" else [small, large]
+        self._build(rng, [colour, colour], radii, self._layout(rng, radii))
+        self.episode.update(target_size=which, color=colour)
+
+    def instruction(self) -> str:
+        return f"pour the water into the {self.episode['target_size']} container"
+
+
+@register_task("pour-water-relative")
+class PourWaterRelative(PourWaterColor):
+    """Pour the water into the container to the left (or right) of the one of a named colour.
+
+    **Scene:** as ``pour-water-color``, with three containers of distinct seen colours spread along
+    y (consecutive centres at least ``MIN_GAP`` apart in y, so the neighbour on either side is
+    unambiguous); the named reference is the middle one. Left and right are the robot's: it stands
+    at -x facing +x, so its left is +y. **Randomisations:** the side, the colours, the positions, the
+    cup's yaw. **Instruction:** "pour the water into the container to the {left|right} of the
+    {color} container". **Success / reward / oracle:** as ``pour-water-color``, for the neighbour.
+    """
+
+    MIN_GAP = 0.1
+    RADIUS = 0.055  # three 11 cm containers side by side still leave room for the cup
+
+    def _load_objects(self, rng, options):
+        colours = [str(c) for c in rng.choice(list(goal_colors("seen", self.split)), 3, replace=False)]
+        radii = [self.RADIUS] * 3
+        for _ in range(200):
+            xy = self._layout(rng, radii)
+            ys = np.sort(xy[1:, 1])
+            if np.diff(ys).min() >= self.MIN_GAP:
+                break
+        else:
+            raise RuntimeError("pour-water-relative: no layout with the containers spread along y in 200 tries")
+        order = 1 + np.argsort(xy[1:, 1])  # containers right (-y) to left (+y)
+        side = str(rng.choice(["left", "right"]))
+        target, reference = (order[2], order[1]) if side == "left" else (order[0], order[1])
+        rest = [i for i in order if i not in (target, reference)]
+        xy = xy[[0, target, reference, *rest]]
+        self._build(rng, colours, radii, xy)
+        self.reference = self.containers[1]
+        self.episode.update(side=side, reference_color=colours[1], target_color=colours[0])
+
+    def instruction(self) -> str:
+        return (f"pour the water into the container to the {self.episode['side']} of the "
+                f"{self.episode['reference_color']} container")
