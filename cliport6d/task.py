@@ -110,9 +110,14 @@ class Task(TabletopEnv):
     def success(self) -> bool:
         return self.reward() >= 1 - 1e-6
 
+    def observe_progress(self) -> None:
+        """Called on every evaluation (each simulator step): latch what partial credit keeps for the
+        rest of the episode once it has happened (a grasp, a lift). Nothing by default."""
+
     def evaluate(self) -> dict:
         if not hasattr(self, "episode"):  # before the first episode is built
             return {}
+        self.observe_progress()
         # ManiSkill's step() expects batched tensors here.
         r = self.reward()
         return {"reward": torch.tensor([r]), "success": torch.tensor([r >= 1 - 1e-6])}

@@ -23,3 +23,20 @@ def make_boxes_env():
     yield make
     for env in envs:
         env.close()
+
+
+@pytest.fixture(scope="module")
+def envs():
+    """``envs(name, split="train")``: one env per (task, split) for the module, closed at its end."""
+    from cliport6d.task import make_task
+
+    made = {}
+
+    def get(name, split="train"):
+        if (name, split) not in made:
+            made[(name, split)] = make_task(name, split=split)
+        return made[(name, split)]
+
+    yield get
+    for e in made.values():
+        e.close()

@@ -15,7 +15,7 @@ from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.robot import Executor
 from cliport6d.sim.shapes import (HELD_OUT_SHAPES, MAX_GRASP_WIDTH, SHAPE_NAMES, TRAIN_SHAPES, finger_clearance,
                                   make_shape, rot2, shape_set)
-from cliport6d.task import COLORS, UNSEEN_COLORS, episode_seed, make_task, rgba
+from cliport6d.task import COLORS, UNSEEN_COLORS, episode_seed, rgba
 
 PYRAMID = "stack-block-pyramid-seq-seen-colors"
 HANOI = "towers-of-hanoi-seq-seen-colors"
@@ -23,20 +23,6 @@ BOXES = "packing-box-pairs-seen-colors"
 SHAPES = "packing-shapes"
 KITS = "assembling-kits-seq-seen-colors"
 FAMILIES = [PYRAMID, HANOI, BOXES, SHAPES, KITS]
-
-
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-
-    def get(name, split="train"):
-        if (name, split) not in made:
-            made[(name, split)] = make_task(name, split=split)
-        return made[(name, split)]
-
-    yield get
-    for e in made.values():
-        e.close()
 
 
 @pytest.fixture(scope="module")

@@ -13,20 +13,6 @@ ALL_TASKS = task_names()
 SPEC = HeightmapSpec(((-0.465, 0.255), (-0.45, 0.45), (0.0, 0.6)), 0.005625)  # sixdof spec covers both
 
 
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-
-    def get(name, split="train"):
-        if (name, split) not in made:
-            made[(name, split)] = make_task(name, split=split)
-        return made[(name, split)]
-
-    yield get
-    for e in made.values():
-        e.close()
-
-
 def scene_state(env):
     u = env.unwrapped
     poses = {n: np.round(actor_pose(a).position, 6).tolist() for n, a in sorted(u.scene.actors.items())}

@@ -35,6 +35,32 @@ def _box(b, center, half, mat, phys=None):
     b.add_box_visual(p, half_size=list(map(float, half)), material=mat)
 
 
+def _carcass(scene, name: str, pose: Pose, spec, body_color: Sequence[float]):
+    """An articulation builder whose fixed root link ``{name}_body`` is an open-fronted box
+    (plinth, top, sides, back) of ``spec``'s width / depth / height / wall; returns
+    ``(builder, root, body material, physical material)``."""
+    builder = scene.create_articulation_builder()
+    builder.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
+    body_mat = _mat(body_color)
+    phys = sapien.physx.PhysxMaterial(static_friction=0.3, dynamic_friction=0.3, restitution=0.0)
+    root = builder.create_link_builder()
+    root.set_name(f"{name}_body")
+    w, d, t, H = spec.width, spec.depth, spec.wall, spec.height
+    _box(root, [0, 0, spec.plinth / 2], [d / 2, w / 2, spec.plinth / 2], body_mat, phys)          # plinth
+    _box(root, [0, 0, H - t / 2], [d / 2, w / 2, t / 2], body_mat, phys)                         # top
+    for sy in (-1, 1):
+        _box(root, [0, sy * (w / 2 - t / 2), H / 2], [d / 2, t / 2, H / 2], body_mat, phys)      # sides
+    _box(root, [-d / 2 + t / 2, 0, H / 2], [t / 2, w / 2, H / 2], body_mat, phys)               # back
+    return builder, root, body_mat, phys
+
+
+def pinched(agent, link) -> bool:
+    """Both Panda fingers press on ``link`` from opposite sides (read from the contact forces)."""
+    f1 = agent.scene.get_pairwise_contact_forces(agent.finger1_link, link)[0]
+    f2 = agent.scene.get_pairwise_contact_forces(agent.finger2_link, link)[0]
+    return bool(f1.norm() > 0.5 and f2.norm() > 0.5 and float((f1 * f2).sum()) < 0)
+
+
 @dataclass(frozen=True)
 class CabinetSpec:
     """Dimensions in metres (see the module docstring for the frame)."""
@@ -113,19 +139,8 @@ def build_cabinet(scene, name: str, pose: Pose, spec: CabinetSpec = CabinetSpec(
     s = spec
     names = DRAWER_NAMES if s.n_drawers == 3 else tuple(f"d{k}" for k in range(s.n_drawers))
     fronts = list(front_colors) if front_colors is not None else [body_color] * s.n_drawers
-    builder = scene.create_articulation_builder()
-    builder.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
-    body_mat = _mat(body_color)
-    phys = sapien.physx.PhysxMaterial(static_friction=0.3, dynamic_friction=0.3, restitution=0.0)
-
-    root = builder.create_link_builder()
-    root.set_name(f"{name}_body")
-    w, d, t, H = s.width, s.depth, s.wall, s.height
-    _box(root, [0, 0, s.plinth / 2], [d / 2, w / 2, s.plinth / 2], body_mat, phys)              # plinth
-    _box(root, [0, 0, H - t / 2], [d / 2, w / 2, t / 2], body_mat, phys)                         # top
-    for sy in (-1, 1):
-        _box(root, [0, sy * (w / 2 - t / 2), H / 2], [d / 2, t / 2, H / 2], body_mat, phys)      # sides
-    _box(root, [-d / 2 + t / 2, 0, H / 2], [t / 2, w / 2, H / 2], body_mat, phys)               # back
+    builder, root, body_mat, phys = _carcass(scene, name, pose, s, body_color)
+    w, d, t = s.width, s.depth, s.wall
     for k in range(1, s.n_drawers):                                                              # shelves
         _box(root, [0, 0, s.slot_bottom(k)], [d / 2 - t, w / 2 - t, t / 4], body_mat, phys)
 
@@ -242,18 +257,8 @@ def build_cupboard(scene, name: str, pose: Pose, spec: CupboardSpec = CupboardSp
     """
     s = spec
     hs = 1 if hinge_side >= 0 else -1
-    builder = scene.create_articulation_builder()
-    builder.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
-    body_mat = _mat(body_color)
-    phys = sapien.physx.PhysxMaterial(static_friction=0.3, dynamic_friction=0.3, restitution=0.0)
-    root = builder.create_link_builder()
-    root.set_name(f"{name}_body")
-    w, d, t, H = s.width, s.depth, s.wall, s.height
-    _box(root, [0, 0, s.plinth / 2], [d / 2, w / 2, s.plinth / 2], body_mat, phys)
-    _box(root, [0, 0, H - t / 2], [d / 2, w / 2, t / 2], body_mat, phys)
-    for sy in (-1, 1):
-        _box(root, [0, sy * (w / 2 - t / 2), H / 2], [d / 2, t / 2, H / 2], body_mat, phys)
-    _box(root, [-d / 2 + t / 2, 0, H / 2], [t / 2, w / 2, H / 2], body_mat, phys)
+    builder, root, body_mat, phys = _carcass(scene, name, pose, s, body_color)
+    w, d, t = s.width, s.depth, s.wall
     _box(root, [0, 0, s.plinth + s.door_height / 2], [d / 2 - t, w / 2 - t, t / 4], body_mat, phys)  # shelf
 
     door = builder.create_link_builder(root)

@@ -26,7 +26,7 @@ import sapien
 import trimesh
 
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.objects import MAX_REACH, WORKSPACE_X, WORKSPACE_Y, build_mesh
+from cliport6d.sim.objects import MAX_REACH, WORKSPACE_X, WORKSPACE_Y, build_mesh, yaw_quat
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
 from cliport6d.task import goal_colors
 
@@ -339,6 +339,19 @@ def build_ring(scene, r_out: float, r_in: float, height: float, color: Sequence[
     spec = ShapeSpec("ring", parts, 0.0, height, Grasp(np.zeros(2), 0.0, 2 * r_out))
     mesh = spec.mesh()
     return build_mesh(scene, mesh, color, name, pose, density=density, convex_parts=[mesh.convex_hull])
+
+
+CONTAINER_WALL = 0.008  # packing boxes' wall thickness
+
+
+def place_container(scene, rng, layout: "Layout", inner_half: np.ndarray, wall_height: float, floor: float,
+                    wall: float = CONTAINER_WALL):
+    """A brown open box of inner half-sizes ``inner_half`` at a free spot of ``layout`` with a random
+    yaw (the spot is then taken); returns ``(actor, pose, yaw)``."""
+    xy, yaw = layout.place_rect(rng, inner_half + wall + 0.01, lambda r: r.uniform(-np.pi, np.pi), margin=0.0)
+    pose = Pose([xy[0], xy[1], 0.0], yaw_quat(yaw))
+    actor = build_container(scene, inner_half, wall_height, BROWN_BOX, "container", pose, wall=wall, floor=floor)
+    return actor, pose, float(yaw)
 
 
 def build_container(scene, inner_half: Sequence[float], wall_height: float, color: Sequence[float], name: str,

@@ -7,7 +7,7 @@ import numpy as np
 from cliport6d.actions import KeypointSequence, pick_place
 from cliport6d.geometry import Pose
 from cliport6d.sim.objects import actor_pose, build_block, yaw_quat
-from cliport6d.sim.shapes import BROWN_BOX, Grasp, Layout, build_container, choose_grasp, color_pool, rect_outline, rot2
+from cliport6d.sim.shapes import CONTAINER_WALL, Grasp, Layout, choose_grasp, color_pool, place_container, rect_outline, rot2
 from cliport6d.task import Task, register_task, rgba
 
 # Box sizes (x is the side the gripper closes across, at most 5 cm; heights keep the fingers above
@@ -70,19 +70,17 @@ class PackingBoxPairs(Task):
         colors = [colors[i] for i in rng.permutation(n)]
 
         layout = Layout()
-        wall = 0.008
-        cxy, cyaw = layout.place_rect(rng, inner + wall + 0.01, lambda r: r.uniform(-np.pi, np.pi), margin=0.0)
-        self.container_pose = Pose([cxy[0], cxy[1], 0.0], yaw_quat(cyaw))
-        self.container_yaw, self.inner = cyaw, inner
-        self.container = build_container(self.scene, inner, WALL_TOP, BROWN_BOX, "container", self.container_pose,
-                                         wall=wall, floor=FLOOR)
+        self.container, self.container_pose, self.container_yaw = place_container(self.scene, rng, layout, inner,
+                                                                                  WALL_TOP, FLOOR)
+        self.inner = inner
+        cxy, cyaw = self.container_pose.position[:2], self.container_yaw
         self.slots = [cxy + rot2(cyaw) @ s for s in slots]
         self.sizes = box_sizes
         self.boxes, self.distractors = [], []
         d_sizes = [np.array([rng.uniform(*SIZE_X), rng.uniform(*SIZE_Y), rng.uniform(*SIZE_Z)]) for _ in range(N_DISTRACTORS)]
         d_colors = [str(rng.choice(others)) for _ in range(N_DISTRACTORS)]
         # the goal boxes' fingers must clear the walls and the slots the boxes will fill
-        keep_clear = rect_outline(cxy, cyaw, inner + wall) + [(p, float(np.linalg.norm(s[:2])) / 2)
+        keep_clear = rect_outline(cxy, cyaw, inner + CONTAINER_WALL) + [(p, float(np.linalg.norm(s[:2])) / 2)
                                                                for p, s in zip(self.slots, box_sizes)]
         for i, (s, c) in enumerate(zip(box_sizes + d_sizes, colors + d_colors)):
             r = float(np.linalg.norm(s[:2])) / 2

@@ -7,8 +7,8 @@ import numpy as np
 from cliport6d.actions import KeypointSequence, pick_place
 from cliport6d.geometry import Pose
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import (BROWN_BOX, GRASP_BELOW_TOP, Layout, build_container, build_shape, choose_grasp,
-                                  color_pool, make_shape, rot2, shape_set)
+from cliport6d.sim.shapes import (GRASP_BELOW_TOP, Layout, build_shape, choose_grasp, color_pool, make_shape,
+                                  place_container, rot2, shape_set)
 from cliport6d.task import Task, register_task, rgba
 
 N_OBJECTS = 5
@@ -44,12 +44,9 @@ class PackingShapes(Task):
         colors = rng.choice(color_pool("unseen", self.split, N_OBJECTS), N_OBJECTS, replace=False).tolist()
         inner = np.array([rng.uniform(*INNER_HALF), rng.uniform(*INNER_HALF)])
         layout = Layout()
-        wall = 0.008
-        cxy, cyaw = layout.place_rect(rng, inner + wall + 0.01, lambda r: r.uniform(-np.pi, np.pi), margin=0.0)
-        self.container_pose = Pose([cxy[0], cxy[1], 0.0], yaw_quat(cyaw))
-        self.container_yaw, self.inner = cyaw, inner
-        self.container = build_container(self.scene, inner, WALL_TOP, BROWN_BOX, "container", self.container_pose,
-                                         wall=wall, floor=FLOOR)
+        self.container, self.container_pose, self.container_yaw = place_container(self.scene, rng, layout, inner,
+                                                                                  WALL_TOP, FLOOR)
+        self.inner = inner
         self.specs = [make_shape(n, SHAPE_HEIGHT) for n in names]
         self.objects = []
         for i, (spec, c) in enumerate(zip(self.specs, colors)):

@@ -6,7 +6,7 @@ import numpy as np
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.geometry import Pose, euler_to_quat, quat_multiply, wrap_angle
-from cliport6d.sim.articulations import CupboardSpec, build_cupboard
+from cliport6d.sim.articulations import CupboardSpec, build_cupboard, pinched
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
 from cliport6d.task import Task, register_task
 
@@ -79,15 +79,11 @@ class OpenDoor(Task):
         return self.cupboard.angle()
 
     def handle_grasped(self) -> bool:
-        agent, link = self.agent, self.cupboard.door
-        f1 = agent.scene.get_pairwise_contact_forces(agent.finger1_link, link)[0]
-        f2 = agent.scene.get_pairwise_contact_forces(agent.finger2_link, link)[0]
-        return bool(f1.norm() > 0.5 and f2.norm() > 0.5 and float((f1 * f2).sum()) < 0)
+        return pinched(self.agent, self.cupboard.door)
 
-    def evaluate(self) -> dict:
-        if hasattr(self, "episode") and not getattr(self, "_grasped", True):
+    def observe_progress(self) -> None:
+        if not getattr(self, "_grasped", True):
             self._grasped = self.handle_grasped()
-        return super().evaluate()
 
     def reward(self) -> float:
         p = float(np.clip(self.door_angle() / self.open_threshold, 0.0, 1.0))

@@ -6,7 +6,7 @@ import numpy as np
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.geometry import Pose, euler_to_quat, quat_multiply, wrap_angle
-from cliport6d.sim.articulations import DRAWER_NAMES, CabinetSpec, build_cabinet
+from cliport6d.sim.articulations import DRAWER_NAMES, CabinetSpec, build_cabinet, pinched
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
 from cliport6d.task import Task, register_task
 
@@ -86,16 +86,11 @@ class DrawerTask(Task):
 
     def handle_grasped(self, name: str | None = None) -> bool:
         """Both fingers press on drawer ``name``'s link (its handle) from opposite sides."""
-        link = self.cabinet.links[name or self.target_name]
-        agent = self.agent
-        f1 = agent.scene.get_pairwise_contact_forces(agent.finger1_link, link)[0]
-        f2 = agent.scene.get_pairwise_contact_forces(agent.finger2_link, link)[0]
-        return bool(f1.norm() > 0.5 and f2.norm() > 0.5 and float((f1 * f2).sum()) < 0)
+        return pinched(self.agent, self.cabinet.links[name or self.target_name])
 
-    def evaluate(self) -> dict:
-        if hasattr(self, "episode") and not getattr(self, "_grasped", True):
+    def observe_progress(self) -> None:
+        if not getattr(self, "_grasped", True):
             self._grasped = self.handle_grasped()
-        return super().evaluate()
 
     def progress(self, q: dict[str, float]) -> float:
         if self.action == "open":

@@ -150,10 +150,9 @@ class PourWaterColor(Task):
         agent = self.agent
         return bool(agent.is_grasping(self.cup, min_force=0.2, max_angle=180)[0])
 
-    def evaluate(self) -> dict:
-        if hasattr(self, "episode") and not getattr(self, "_lifted", True):
+    def observe_progress(self) -> None:
+        if not getattr(self, "_lifted", True):
             self._lifted = self.cup_lifted()
-        return super().evaluate()
 
     def reward(self) -> float:
         frac = self.fraction_in_target()
