@@ -12,6 +12,7 @@ import argparse
 import time
 
 import numpy as np
+from cpu_share import CpuShare
 
 
 def timed(fn, repeats: int) -> float:
@@ -40,6 +41,7 @@ def main() -> None:
 
     spec = HeightmapSpec.from_config(OmegaConf.load(CONFIG_DIR / "mode" / "planar.yaml").heightmap)
     rows = []
+    share = CpuShare().__enter__()
     for rig_name, (w, h) in [("five", (128, 128)), ("five", (640, 480)), ("cliport3", (640, 480))]:
         rig = load_rig_config(rig_name)
         rig["width"], rig["height"] = w, h
@@ -64,15 +66,17 @@ def main() -> None:
                          capture_ms=t_cap, fuse_ms=t_fast,
                          reference_ms=t_ref, speedup=t_ref / t_fast, height_agreement=agree))
 
+    share.__exit__()
     print(f"\nFusion onto {spec.shape[0]}x{spec.shape[1]} cells ({spec.pixel_size * 1e3:.3f} mm), median of {args.repeats} runs\n")
     print("| rig | cameras | resolution | points | capture ms | fuse ms (fuse_views) | per-camera reference ms | speed-up | cells equal |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['rig']} | {r['cameras']} | {r['resolution']} | {r['points']} | {r['capture_ms']:.0f} | "
               f"{r['fuse_ms']:.1f} | {r['reference_ms']:.1f} | {r['speedup']:.1f}x | {r['height_agreement']:.4f} |")
+    print(share.line())
     from cliport6d.io import write_json_atomic
 
-    print(f"\nwrote {write_json_atomic(args.out, rows)}")
+    print(f"\nwrote {write_json_atomic(args.out, {'cpu_share': share.summary(), 'rows': rows})}")
 
 
 if __name__ == "__main__":

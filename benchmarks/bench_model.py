@@ -40,6 +40,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from cpu_share import CpuShare
 
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {
@@ -232,7 +233,7 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
     head = ["variant", "params M (trainable)"]
     for b in batch_sizes:
         head += [f"train s/sample @B={b}", f"attn / transport s @B={b}"]
-    head += ["vs loop", "vs CLIPort 125 s", "infer s", "peak GB infer / train"]
+    head += ["vs loop", "vs CLIPort 125 s", "infer s", "peak GB infer / train", "CPU stolen"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         row = [r["variant"], f"{r['params_M']:.1f} ({r['trainable_M']:.1f})"]
@@ -241,7 +242,7 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
             row += [f"{t['train_s']:.2f}", f"{t['attention_s']:.2f} / {t['transport_s']:.2f}"]
         t1 = r["train"][str(batch_sizes[0])]["train_s"]
         row += [f"{base['train'][str(batch_sizes[0])]['train_s'] / t1:.1f}x" if base else "-", f"{ref['train_s'] / t1:.1f}x",
-                f"{r['infer_s']:.2f}", f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}"]
+                f"{r['infer_s']:.2f}", f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}", f"{r['cpu']['steal_pct']}%"]
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
     lines.append("Correlation alone (fwd+bwd, 36 x 3 x 64 x 64 over 320 x 160): " +
@@ -270,25 +271,28 @@ def main() -> None:
         print(json.dumps(worker(args.worker, args.batch, args.steps)))
         return
     results = []
+    share = CpuShare().__enter__()
     for variant in args.variants:
         cmd = [sys.executable, __file__, "--worker", variant, "--steps", str(args.steps), "--batch", *map(str, args.batch),
                "--threads", str(torch.get_num_threads())]
-        proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+        with CpuShare() as cpu:
+            proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode:
             sys.exit(f"variant {variant} failed:\n{proc.stderr[-3000:]}")
-        results.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        results.append({**json.loads(proc.stdout.strip().splitlines()[-1]), "cpu": cpu.summary()})
         print(f"[bench] {variant}: {results[-1]['train']}", file=sys.stderr)
     corr = correlation_only()
-    md = table(results, corr, args.batch)
+    share.__exit__()
+    md = table(results, corr, args.batch) + "\n" + share.line()
     print(md)
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
+    from cliport6d.io import write_json_atomic
+
+    out = write_json_atomic(args.out, {
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "torch": torch.__version__,
-                    "threads": torch.get_num_threads(), "load_average": os.getloadavg()},
+                    "threads": torch.get_num_threads(), "cpu_share": share.summary()},
         "cliport_reference": CLIPORT_REFERENCE, "targets": TARGETS, "variants": results, "correlation_only_s": corr,
         "table": md,
-    }, indent=2))
+    })
     print(f"\nwrote {out}")
 
 

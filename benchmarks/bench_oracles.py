@@ -13,6 +13,7 @@ import argparse
 import collections
 import time
 
+from cpu_share import CpuShare
 from tqdm import tqdm
 
 
@@ -43,6 +44,7 @@ def main() -> None:
         ex = Executor(env)
         ok, steps, kps, reasons = 0, [], [], collections.Counter()
         t0 = time.perf_counter()
+        cpu = CpuShare().__enter__()
         for i in tqdm(range(args.seeds), desc=name, leave=False):
             res = run_episode(env, ex, spec, oracle_act, seed=episode_seed(args.split, i))
             ok += res.success
@@ -52,18 +54,20 @@ def main() -> None:
             if not res.success and not res.failures:
                 reasons["reward<1:" + res.stopped] += 1
         dt = time.perf_counter() - t0
+        cpu.__exit__()
         env.close()
         rows.append(dict(task=name, seeds=args.seeds, success=ok / args.seeds, mean_steps=sum(steps) / len(steps),
-                         mean_keypoints=sum(kps) / len(kps), episodes_per_min=args.seeds / dt * 60, failures=dict(reasons)))
+                         mean_keypoints=sum(kps) / len(kps), episodes_per_min=args.seeds / dt * 60, failures=dict(reasons),
+                         cpu=cpu.summary()))
         r = rows[-1]
         print(f"{name}: success {r['success']:.2f}, {r['episodes_per_min']:.1f} episodes/min, failures {r['failures']}", flush=True)
 
     print(f"\nOracle on {args.seeds} {args.split} seeds per task\n")
-    print("| task | success | mean steps | mean keypoints | episodes / min | failure reasons |")
-    print("|---|---|---|---|---|---|")
+    print("| task | success | mean steps | mean keypoints | episodes / min | CPU stolen | failure reasons |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         fails = ", ".join(f"{k} x{v}" for k, v in r["failures"].items()) or "-"
-        print(f"| {r['task']} | {r['success'] * 100:.0f}% | {r['mean_steps']:.2f} | {r['mean_keypoints']:.2f} | {r['episodes_per_min']:.1f} | {fails} |")
+        print(f"| {r['task']} | {r['success'] * 100:.0f}% | {r['mean_steps']:.2f} | {r['mean_keypoints']:.2f} | {r['episodes_per_min']:.1f} | {r['cpu']['steal_pct']}% | {fails} |")
     from cliport6d.io import write_json_atomic
 
     print(f"\nwrote {write_json_atomic(args.out, rows)}")
