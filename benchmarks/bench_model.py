@@ -18,6 +18,8 @@ Each variant runs in its own subprocess so its peak resident memory is its own:
   the exact fp32 model with the same weights: relative error of the transport volume and the rank
   of the exact pick / place argmax among the approximation's scores.
 
+The CLIPort-style transports (``loop``, ``conv``) and ``unfold`` run at batch 1 only (``BATCH_1_ONLY``).
+
 Timings: a training step (forward + backward + Adam step) split into encoding (frozen CLIP + text),
 attention (fwd + bwd) and transport (fwd + bwd), per sample; inference = ``model.act`` at batch 1.
 Peak memory is the process's maximum resident set (``getrusage``, model build included), read after
@@ -52,6 +54,9 @@ VARIANTS = {
     "features": {"transport__query_rotation": "features"},
     "features_bf16": {"transport__query_rotation": "features", "precision": "bf16"},
 }
+# The CLIPort-style transports take minutes per sample and unfold's window matrix grows by 2.5 GB
+# per sample: they run at batch 1 only (the table shows "-" for larger batches).
+BATCH_1_ONLY = ("loop", "conv", "unfold")
 CLIPORT_REFERENCE = {"train_s": 125.0, "attention_s": 5.0, "transport_s": 120.0, "infer_s": 5.7, "peak_gb": 8.8}
 TARGETS = {"train_speedup": 20.0, "infer_s": 1.0, "peak_gb": 4.0}
 
@@ -201,6 +206,8 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
     opt = torch.optim.Adam(model.trainable_parameters(), lr=1e-4, fused=True)
     model.train()
     for b in batch_sizes:
+        if b > 1 and variant in BATCH_1_ONLY:
+            continue
         batch = synthetic_batch(model, b)
         runs = [timed_step(model, batch, opt, loop=variant == "loop") for _ in range(steps + 1)][1:]  # first: warm-up
         result["train"][str(b)] = {k: min(r[k] for r in runs) / b for k in runs[0]}  # per sample, best of steps
@@ -238,8 +245,8 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
     for r in results:
         row = [r["variant"], f"{r['params_M']:.1f} ({r['trainable_M']:.1f})"]
         for b in batch_sizes:
-            t = r["train"][str(b)]
-            row += [f"{t['train_s']:.2f}", f"{t['attention_s']:.2f} / {t['transport_s']:.2f}"]
+            t = r["train"].get(str(b))
+            row += [f"{t['train_s']:.2f}", f"{t['attention_s']:.2f} / {t['transport_s']:.2f}"] if t else ["-", "-"]
         t1 = r["train"][str(batch_sizes[0])]["train_s"]
         row += [f"{base['train'][str(batch_sizes[0])]['train_s'] / t1:.1f}x" if base else "-", f"{ref['train_s'] / t1:.1f}x",
                 f"{r['infer_s']:.2f}", f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}", f"{r['cpu']['steal_pct']}%"]

@@ -30,6 +30,7 @@ def main() -> None:
     from omegaconf import OmegaConf
 
     from cliport6d.geometry import HeightmapSpec
+    from cliport6d.io import write_json_atomic
     from cliport6d.rollout import oracle_act, run_episode
     from cliport6d.sim.cameras import CONFIG_DIR
     from cliport6d.sim.robot import Executor
@@ -59,6 +60,7 @@ def main() -> None:
         rows.append(dict(task=name, seeds=args.seeds, success=ok / args.seeds, mean_steps=sum(steps) / len(steps),
                          mean_keypoints=sum(kps) / len(kps), episodes_per_min=args.seeds / dt * 60, failures=dict(reasons),
                          cpu=cpu.summary()))
+        write_json_atomic(args.out, rows)  # after every task: an interrupted run keeps what it measured
         r = rows[-1]
         print(f"{name}: success {r['success']:.2f}, {r['episodes_per_min']:.1f} episodes/min, failures {r['failures']}", flush=True)
 
@@ -68,9 +70,7 @@ def main() -> None:
     for r in rows:
         fails = ", ".join(f"{k} x{v}" for k, v in r["failures"].items()) or "-"
         print(f"| {r['task']} | {r['success'] * 100:.0f}% | {r['mean_steps']:.2f} | {r['mean_keypoints']:.2f} | {r['episodes_per_min']:.1f} | {r['cpu']['steal_pct']}% | {fails} |")
-    from cliport6d.io import write_json_atomic
-
-    print(f"\nwrote {write_json_atomic(args.out, rows)}")
+    print(f"\nwrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -15,13 +15,13 @@ OUT="${1:-outputs/experiment-put-blocks}"
 TRAIN_MIN="${2:-60}"
 PY=.venv/bin/python
 TASK=put-blocks-in-bowls-seen-colors
-COMMON=(task=$TASK mode=planar_cpu data_dir="$OUT/data" threads=1)
+COMMON=(task=$TASK mode=planar_cpu threads=1)
 $PY scripts/demos.py task=$TASK split=train n=100 data_dir="$OUT/data" mode=planar_cpu workers=2
 $PY scripts/demos.py task=$TASK split=val n=5 data_dir="$OUT/data" mode=planar_cpu
 
 one_run() {  # N: train, score every checkpoint on val, the best on test
   local N=$1 RUN="$OUT/run-n$1"
-  $PY scripts/train.py "${COMMON[@]}" model=cliport_cpu n_demos="$N" n_val_demos=5 steps=100000 \
+  $PY scripts/train.py "${COMMON[@]}" data_dir="$OUT/data" model=cliport_cpu n_demos="$N" n_val_demos=5 steps=100000 \
       time_limit_min="$TRAIN_MIN" save_every=300 val_every=300 run_dir="$RUN"
   $PY scripts/eval.py "${COMMON[@]}" split=val checkpoint=all n_episodes=10 run_dir="$RUN"
   $PY scripts/eval.py "${COMMON[@]}" split=test checkpoint=best n_episodes=50 save_viz=true save_video=true run_dir="$RUN"
