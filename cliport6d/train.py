@@ -163,13 +163,13 @@ def train(cfg: DictConfig) -> Path:
             now = time.perf_counter()
             rate = int(cfg.log_every) / max(now - t_last, 1e-9)
             t_last = now
-            logs = {"step": done, "loss": float(total), "lr": sched.get_last_lr()[0], "steps_per_s": rate,
+            logs = {"step": done, "loss": float(total.detach()), "lr": sched.get_last_lr()[0], "steps_per_s": rate,
                     **{f"loss/{k}": float(v) for k, v in parts.items()}}
             for k, v in logs.items():
                 if k != "step":
                     writer.add_scalar(f"train/{k}", v, done)
             _append_jsonl(metrics_path, logs)
-            bar.set_postfix(loss=f"{float(total):.3f}", it_s=f"{rate:.2f}")
+            bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
         val_losses = None
         if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
             val_losses = validation_loss(model, val, int(cfg.batch_size), device)
