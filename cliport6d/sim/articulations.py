@@ -54,6 +54,20 @@ def _carcass(scene, name: str, pose: Pose, spec, body_color: Sequence[float]):
     return builder, root, body_mat, phys
 
 
+def _build_fixed(builder, name: str, density: float, friction: float, damping: float):
+    """Build the articulation with a fixed root: every link at ``density``; every active joint with
+    ``friction`` and a passive (zero-stiffness) ``damping`` drive."""
+    for lb in builder.link_builders:
+        for rec in lb.collision_records:
+            rec.density = density
+    art = builder.build(name=name, fix_root_link=True)
+    for j in art.get_active_joints():
+        for obj in j._objs:
+            obj.set_friction(friction)
+            obj.set_drive_property(0.0, damping)
+    return art
+
+
 def pinched(agent, link) -> bool:
     """Both Panda fingers press on ``link`` from opposite sides (read from the contact forces)."""
     f1 = agent.scene.get_pairwise_contact_forces(agent.finger1_link, link)[0]
@@ -169,14 +183,7 @@ def build_cabinet(scene, name: str, pose: Pose, spec: CabinetSpec = CabinetSpec(
         lb.set_joint_properties("prismatic", limits=[[0.0, s.travel]],
                                 pose_in_parent=sapien.Pose(p=[d / 2, 0.0, z0]), pose_in_child=sapien.Pose(),
                                 friction=friction, damping=damping)
-    for lb in builder.link_builders:
-        for rec in lb.collision_records:
-            rec.density = density
-    art = builder.build(name=name, fix_root_link=True)
-    for j in art.get_active_joints():
-        for obj in j._objs:
-            obj.set_friction(friction)
-            obj.set_drive_property(0.0, damping)
+    art = _build_fixed(builder, name, density, friction, damping)
     links = {dn: art.links_map[f"{name}_drawer_{dn}"] for dn in names}
     return Cabinet(art, s, pose, names, links)
 
@@ -280,12 +287,5 @@ def build_cupboard(scene, name: str, pose: Pose, spec: CupboardSpec = CupboardSp
     door.set_joint_properties("revolute", limits=[[lo, hi]],
                               pose_in_parent=sapien.Pose(p=[d / 2, hs * (w / 2 - t), s.plinth + s.door_height / 2], q=axis_q),
                               pose_in_child=sapien.Pose(q=axis_q), friction=friction, damping=damping)
-    for lb in builder.link_builders:
-        for rec in lb.collision_records:
-            rec.density = density
-    art = builder.build(name=name, fix_root_link=True)
-    for j in art.get_active_joints():
-        for obj in j._objs:
-            obj.set_friction(friction)
-            obj.set_drive_property(0.0, damping)
+    art = _build_fixed(builder, name, density, friction, damping)
     return Cupboard(art, s, pose, hs, art.links_map[f"{name}_door"])
