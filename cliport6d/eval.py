@@ -84,10 +84,10 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     if cfg.agent == "model":
         # The eval's mode must be the one the model was trained with (an error names the difference).
         agents = [(p, load_checkpoint(p, mode_cfg=mode)) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split)]
-    elif cfg.agent in ("random", "oracle"):
+    elif cfg.agent in ("random", "oracle", "oracle_labels"):
         agents = [(None, None)]
     else:
-        raise ValueError(f"unknown agent '{cfg.agent}'; expected model, random or oracle")
+        raise ValueError(f"unknown agent '{cfg.agent}'; expected model, random, oracle or oracle_labels")
     camera = OmegaConf.to_container(cfg.camera, resolve=True)
     for ckpt_path, ck in agents:
         spec = LabelSpec.from_config(mode)
@@ -101,7 +101,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
             elif cfg.agent == "random":
                 policy = RandomPolicy(spec, mode, seed=int(cfg.seed))
             else:
-                policy = OraclePolicy()
+                policy = OraclePolicy(spec if cfg.agent == "oracle_labels" else None)
             ck_name = ckpt_path.name if ckpt_path is not None else "-"
             n_demos = ck.extra.get("n_demos") if ck is not None else None
             viz_dir = out_dir / "viz" / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name).removesuffix(".json")

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
-from cliport6d.data.labels import LabelSpec
+from cliport6d.data.labels import LabelSpec, decode, encode
 from cliport6d.perception import TopDown
 
 
@@ -122,10 +122,23 @@ class RandomPolicy:
 
 
 class OraclePolicy:
-    """The task's scripted expert (privileged by construction: the reference upper bound)."""
+    """The task's scripted expert (privileged by construction: the reference upper bound).
+
+    With ``labels`` (``agent=oracle_labels``) each action is rounded to that mode's training labels
+    (cell centres, yaw / roll / pitch bin centres, gripper) and decoded as a prediction is, losing
+    the oracle's execution options (approach, straight, speed, hold): the score of a model that
+    predicts every label exactly, i.e. the ceiling the mode's discretisation leaves a learned policy.
+    """
 
     privileged = True
     last_prediction = None
 
+    def __init__(self, labels: LabelSpec | None = None):
+        self.labels = labels
+
     def __call__(self, topdown: TopDown, instruction: str, env: Any) -> KeypointSequence | None:
-        return env.unwrapped.oracle()
+        action = env.unwrapped.oracle()
+        if action is None or self.labels is None:
+            return action
+        y = encode(action, self.labels)
+        return decode(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"], self.labels)

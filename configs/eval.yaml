@@ -6,7 +6,7 @@ defaults:
 
 task: put-blocks-in-bowls-seen-colors
 split: test
-agent: model          # model | random | oracle
+agent: model          # model | random | oracle | oracle_labels (the oracle rounded to the mode's labels)
 checkpoint: best      # best (highest val score) | all | last | /path/to/checkpoint.pt
 n_episodes: 100
 run_dir: runs/${agent}

@@ -69,3 +69,28 @@ def test_bad_inputs_give_clear_errors(tmp_path):
     assert p.returncode != 0 and "scripts/demos.py" in p.stderr
     p = run("eval.py", f"task={TASK}", "checkpoint=/nonexistent.pt", f"run_dir={tmp_path / 'r'}", check=False)
     assert p.returncode != 0 and "does not exist" in p.stderr
+
+
+@pytest.mark.slow
+def test_sixdof_demos_train_eval(tmp_path):
+    """The 6-DoF path end to end: keypoint-sequence demos, training with the pose heads and the
+    learned stop, the model driving the Panda, and the label-rounded oracle."""
+    task, data, runs = "open-drawer", tmp_path / "data", tmp_path / "run"
+    tiny = ["mode=sixdof_tiny", "camera.width=64", "camera.height=64"]
+    for split in ("train", "val"):
+        run("demos.py", f"task={task}", f"split={split}", "n=1", f"data_dir={data}", *tiny)
+    run("train.py", f"task={task}", "model=tiny", "mode=sixdof_tiny", "n_demos=1", "n_val_demos=1", "steps=2",
+        "save_every=2", "val_every=2", "log_every=1", f"data_dir={data}", f"run_dir={runs}")
+    metrics = [json.loads(line) for line in (runs / "metrics.jsonl").read_text().splitlines()]
+    assert {"loss/z", "loss/roll", "loss/pitch", "loss/gripper", "loss/stop"} <= set().union(*metrics)
+    common = [f"task={task}", "n_episodes=1", f"run_dir={runs}", *tiny]
+    run("eval.py", "split=val", "checkpoint=all", *common)
+    run("eval.py", "split=test", "checkpoint=best", "save_viz=true", "viz_episodes=1", *common)
+    run("eval.py", "split=test", "agent=oracle_labels", *common)
+    results = {r["agent"]: r for r in (json.loads(p.read_text()) for p in (runs / "results").glob("*-test-*.json"))}
+    assert set(results) == {"model", "oracle_labels"}
+    assert results["oracle_labels"]["privileged"] and not results["model"]["privileged"]
+    for r in results.values():
+        assert 0 <= r["summary"]["mean_score"] <= 100 and r["summary"]["n_episodes"] == 1
+    viz = next((runs / "results" / "viz").iterdir()) / "episode000"
+    assert (viz / "step00_pick_heatmap.png").is_file() and (viz / "step00_action.png").is_file()
