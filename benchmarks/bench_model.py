@@ -22,15 +22,16 @@ The CLIPort-style transports (``loop``, ``conv``) and ``unfold`` run at batch 1 
 
 Timings: a training step (forward + backward + Adam step) split into encoding (frozen CLIP + text),
 attention (fwd + bwd) and transport (fwd + bwd), per sample; inference = ``model.act`` at batch 1.
-Peak memory is the process's maximum resident set (``getrusage``, model build included), read after
-inference (inference peak) and after training with Adam (training peak). Prints one markdown table
-and writes all figures as JSON.
+FLOPs per sample: ``torch.utils.flop_counter`` over the (untimed) warm-up step; with the machine's
+matmul peak (fp32 and bf16, same threads) they give the floor no implementation of that
+computation can beat here. Peak memory is the process's maximum resident set (``getrusage``, model
+build included), read after inference (inference peak) and after training with Adam (training
+peak). Prints one markdown table and writes all figures as JSON.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import json
 import os
 import platform
@@ -42,6 +43,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from torch.utils.flop_counter import FlopCounterMode
 from cpu_share import CpuShare
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,17 +73,6 @@ def load_configs() -> tuple[dict, dict]:
     # Nothing can be downloaded here; random frozen weights cost the same as OpenAI's.
     model["semantic"]["weights"] = model["language"]["weights"] = "random"
     return model, mode
-
-
-def with_changes(cfg: dict, changes: dict) -> dict:
-    cfg = copy.deepcopy(cfg)
-    for key, value in changes.items():
-        *path, last = key.split("__")
-        target = cfg
-        for p in path:
-            target = target[p]
-        target[last] = value
-    return cfg
 
 
 def peak_rss_gb() -> float:
@@ -154,6 +145,7 @@ def approximation_cost(model_cfg: dict, mode_cfg: dict, changes: dict) -> dict:
     random scenes: relative error of the transport volume, and agreement of the pick and place
     argmax (random weights, so the volumes are flatter than a trained model's: a pessimistic view)."""
     from cliport6d.models import build_model
+    from cliport6d.models.config import with_changes
 
     exact = build_model(model_cfg, mode_cfg)
     approx = build_model(with_changes(model_cfg, changes), mode_cfg)
@@ -189,6 +181,7 @@ def _percentile_of_exact_argmax(exact: torch.Tensor, approx: torch.Tensor) -> fl
 def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
     """Build, infer (peak RSS so far = inference peak), train (peak RSS = training peak)."""
     from cliport6d.models import build_model
+    from cliport6d.models.config import with_changes
 
     model_cfg, mode_cfg = load_configs()
     model = build_model(with_changes(model_cfg, VARIANTS[variant]), mode_cfg)
@@ -209,7 +202,12 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
         if b > 1 and variant in BATCH_1_ONLY:
             continue
         batch = synthetic_batch(model, b)
-        runs = [timed_step(model, batch, opt, loop=variant == "loop") for _ in range(steps + 1)][1:]  # first: warm-up
+        # The warm-up step, whose time is discarded, also counts the step's floating-point operations.
+        flops = FlopCounterMode(display=False)
+        with flops:
+            timed_step(model, batch, opt, loop=variant == "loop")
+        result.setdefault("gflop_per_sample", {})[str(b)] = flops.get_total_flops() / 1e9 / b
+        runs = [timed_step(model, batch, opt, loop=variant == "loop") for _ in range(steps)]
         result["train"][str(b)] = {k: min(r[k] for r in runs) / b for k in runs[0]}  # per sample, best of steps
     result["peak_gb"] = peak_rss_gb()
     del model, opt
@@ -234,13 +232,28 @@ def correlation_only() -> dict:
     return out
 
 
-def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
+def matmul_peak(threads: int, n: int = 2048, repeats: int = 5) -> dict:
+    """This machine's dense throughput in GFLOP/s: an n x n matmul in fp32 and in bf16 (AMX / AVX-512
+    where the CPU has them) at ``threads`` threads; FLOPs / this = the fastest a step could be."""
+    torch.set_num_threads(threads)
+    out = {}
+    for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
+        a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
+        a @ b
+        t = time.perf_counter()
+        for _ in range(repeats):
+            a @ b
+        out[name] = 2 * n**3 * repeats / (time.perf_counter() - t) / 1e9
+    return out
+
+
+def table(results: list[dict], corr: dict, batch_sizes: list[int], peak: dict) -> str:
     ref = CLIPORT_REFERENCE
     base = next((r for r in results if r["variant"] == "loop"), None)
     head = ["variant", "params M (trainable)"]
     for b in batch_sizes:
         head += [f"train s/sample @B={b}", f"attn / transport s @B={b}"]
-    head += ["vs loop", "vs CLIPort 125 s", "infer s", "peak GB infer / train", "CPU stolen"]
+    head += ["vs loop", "vs CLIPort 125 s", "GFLOP/sample", "infer s", "peak GB infer / train", "CPU stolen"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         row = [r["variant"], f"{r['params_M']:.1f} ({r['trainable_M']:.1f})"]
@@ -249,9 +262,16 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int]) -> str:
             row += [f"{t['train_s']:.2f}", f"{t['attention_s']:.2f} / {t['transport_s']:.2f}"] if t else ["-", "-"]
         t1 = r["train"][str(batch_sizes[0])]["train_s"]
         row += [f"{base['train'][str(batch_sizes[0])]['train_s'] / t1:.1f}x" if base else "-", f"{ref['train_s'] / t1:.1f}x",
-                f"{r['infer_s']:.2f}", f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}", f"{r['cpu']['steal_pct']}%"]
+                f"{r['gflop_per_sample'][str(batch_sizes[0])]:.0f}", f"{r['infer_s']:.2f}",
+                f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}", f"{r['cpu']['steal_pct']}%"]
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
+    exact = next((r for r in results if r["variant"] == "fft"), None)
+    lines.append(f"Matmul peak at these threads: fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s" + (
+        f"; the exact model's {exact['gflop_per_sample'][str(batch_sizes[0])]:.0f} GFLOP per training sample "
+        f"(B={batch_sizes[0]}) take at least {exact['gflop_per_sample'][str(batch_sizes[0])] / peak['fp32']:.1f} s in fp32 "
+        f"and {exact['gflop_per_sample'][str(batch_sizes[0])] / peak['bf16']:.1f} s in bf16 at that peak "
+        f"(CLIPort's 125 s / 20 = {ref['train_s'] / TARGETS['train_speedup']:.2f} s)" if exact else ""))
     lines.append("Correlation alone (fwd+bwd, 36 x 3 x 64 x 64 over 320 x 160): " +
                  ", ".join(f"{k} {v:.2f} s" for k, v in corr.items()))
     for r in results:
@@ -289,8 +309,9 @@ def main() -> None:
         results.append({**json.loads(proc.stdout.strip().splitlines()[-1]), "cpu": cpu.summary()})
         print(f"[bench] {variant}: {results[-1]['train']}", file=sys.stderr)
     corr = correlation_only()
+    peak = matmul_peak(torch.get_num_threads())
     share.__exit__()
-    md = table(results, corr, args.batch) + "\n" + share.line()
+    md = table(results, corr, args.batch, peak) + "\n" + share.line()
     print(md)
     from cliport6d.io import write_json_atomic
 
@@ -298,6 +319,7 @@ def main() -> None:
         "machine": {"cpu": platform.processor() or platform.machine(), "cores": os.cpu_count(), "torch": torch.__version__,
                     "threads": torch.get_num_threads(), "cpu_share": share.summary()},
         "cliport_reference": CLIPORT_REFERENCE, "targets": TARGETS, "variants": results, "correlation_only_s": corr,
+        "matmul_peak_gflops": peak,
         "table": md,
     })
     print(f"\nwrote {out}")

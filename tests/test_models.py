@@ -18,6 +18,7 @@ from cliport6d.models import (
     CheckpointError, InputShapeError, ModelConfigError, WeightsUnavailableError, build_model, load_checkpoint,
     save_checkpoint,
 )
+from cliport6d.models.config import with_changes
 from cliport6d.models.transport import CORRELATIONS, correlate, rotated_crops, rotation_angles
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -64,13 +65,7 @@ def small(cfg: dict, **changes) -> dict:
         cfg["language"]["weights"] = "random"
     cfg["heads"].update(feature_dim=4, hidden=32)
     cfg["crop_size"] = 32
-    for key, value in changes.items():
-        target = cfg
-        *path, last = key.split("__")
-        for p in path:
-            target = target[p]
-        target[last] = value
-    return cfg
+    return with_changes(cfg, changes)
 
 
 @pytest.fixture(scope="module")

@@ -2,17 +2,18 @@
 # The README's 6-DoF learning experiment: one model per task on pour-water-color-seen-colors and
 # open-drawer, 100 demos each, at the CPU-sized config (mode=sixdof_cpu: 160 x 128 cells of
 # 5.625 mm, 12 yaw and 24 roll / pitch bins, up to 8 keypoints; model=cliport_cpu). The two tasks
-# train side by side, one CPU thread each, for TRAIN_MIN minutes; every checkpoint is scored on 5
+# train side by side, one CPU thread each, for STEPS steps at batch 1 (a step budget rather than a
+# time limit, so the result does not depend on how busy the machine is); every checkpoint is scored on 5
 # val episodes, the best on 50 test episodes, beside the random agent, the oracle and the oracle
 # rounded to the mode's labels (the ceiling of a model that predicts every label exactly); then
 # report.md. Run it on an otherwise idle machine.
-#   ./scripts/experiments/sixdof.sh [OUT_DIR] [TRAIN_MIN]
+#   ./scripts/experiments/sixdof.sh [OUT_DIR] [STEPS]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 ./scripts/setup.sh
 OUT="${1:-outputs/experiment-sixdof}"
-TRAIN_MIN="${2:-45}"
+STEPS="${2:-600}"
 PY=.venv/bin/python
 COMMON=(mode=sixdof_cpu threads=1)
 
@@ -21,7 +22,7 @@ one_task() {  # TASK: demos, train, score every checkpoint on val, the best on t
   $PY scripts/demos.py task="$T" split=train n=100 data_dir="$OUT/data" mode=sixdof_cpu
   $PY scripts/demos.py task="$T" split=val n=5 data_dir="$OUT/data" mode=sixdof_cpu
   $PY scripts/train.py "${COMMON[@]}" task="$T" data_dir="$OUT/data" model=cliport_cpu n_demos=100 n_val_demos=5 \
-      steps=100000 time_limit_min="$TRAIN_MIN" save_every=250 val_every=250 run_dir="$RUN"
+      steps="$STEPS" save_every=$((STEPS / 4)) val_every=$((STEPS / 4)) run_dir="$RUN"
   $PY scripts/eval.py "${COMMON[@]}" task="$T" split=val checkpoint=all n_episodes=5 run_dir="$RUN"
   $PY scripts/eval.py "${COMMON[@]}" task="$T" split=test checkpoint=best n_episodes=50 save_viz=true save_video=true run_dir="$RUN"
   for AGENT in random oracle oracle_labels; do
