@@ -32,6 +32,7 @@ peak). Prints one markdown table and writes all figures as JSON.
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import os
 import platform
@@ -73,6 +74,19 @@ def load_configs() -> tuple[dict, dict]:
     # Nothing can be downloaded here; random frozen weights cost the same as OpenAI's.
     model["semantic"]["weights"] = model["language"]["weights"] = "random"
     return model, mode
+
+
+def with_changes(cfg: dict, changes: dict) -> dict:
+    """A copy of the nested ``cfg`` with ``changes`` applied; keys address nested entries with
+    ``__`` (``{"transport__correlation": "conv"}``), as in keyword arguments."""
+    out = copy.deepcopy(dict(cfg))
+    for key, value in changes.items():
+        *path, last = key.split("__")
+        target = out
+        for part in path:
+            target = target[part]
+        target[last] = value
+    return out
 
 
 def peak_rss_gb() -> float:
@@ -145,7 +159,6 @@ def approximation_cost(model_cfg: dict, mode_cfg: dict, changes: dict) -> dict:
     random scenes: relative error of the transport volume, and agreement of the pick and place
     argmax (random weights, so the volumes are flatter than a trained model's: a pessimistic view)."""
     from cliport6d.models import build_model
-    from cliport6d.models.config import with_changes
 
     exact = build_model(model_cfg, mode_cfg)
     approx = build_model(with_changes(model_cfg, changes), mode_cfg)
@@ -181,7 +194,6 @@ def _percentile_of_exact_argmax(exact: torch.Tensor, approx: torch.Tensor) -> fl
 def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
     """Build, infer (peak RSS so far = inference peak), train (peak RSS = training peak)."""
     from cliport6d.models import build_model
-    from cliport6d.models.config import with_changes
 
     model_cfg, mode_cfg = load_configs()
     model = build_model(with_changes(model_cfg, VARIANTS[variant]), mode_cfg)

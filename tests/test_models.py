@@ -18,7 +18,6 @@ from cliport6d.models import (
     CheckpointError, InputShapeError, ModelConfigError, WeightsUnavailableError, build_model, load_checkpoint,
     save_checkpoint,
 )
-from cliport6d.models.config import with_changes
 from cliport6d.models.transport import CORRELATIONS, correlate, rotated_crops, rotation_angles
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -52,7 +51,7 @@ def model_yaml(name: str) -> dict:
         return OmegaConf.to_container(compose(config_name=f"model/{name}").model, resolve=True)
 
 
-def small(cfg: dict, **changes) -> dict:
+def small(cfg: dict) -> dict:
     """``cfg`` with random weights, narrow trainable parts and crop 32 (CLIP RN50's minimum)."""
     cfg = copy.deepcopy(cfg)
     if "spatial" in cfg:
@@ -65,7 +64,7 @@ def small(cfg: dict, **changes) -> dict:
         cfg["language"]["weights"] = "random"
     cfg["heads"].update(feature_dim=4, hidden=32)
     cfg["crop_size"] = 32
-    return with_changes(cfg, changes)
+    return cfg
 
 
 @pytest.fixture(scope="module")

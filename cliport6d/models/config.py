@@ -58,19 +58,6 @@ def to_dict(cfg: Any) -> dict:
     return {k: to_dict(v) if isinstance(v, Mapping) else v for k, v in cfg.items()}
 
 
-def with_changes(cfg: Mapping[str, Any], changes: Mapping[str, Any]) -> dict:
-    """A copy of the nested ``cfg`` with ``changes`` applied; keys address nested entries with
-    ``__`` (``{"transport__correlation": "conv"}``), as in keyword arguments."""
-    out = to_dict(cfg)
-    for key, value in changes.items():
-        *path, last = key.split("__")
-        target = out
-        for part in path:
-            target = target[part]
-        target[last] = value
-    return out
-
-
 def _check_keys(section: Mapping[str, Any], required: set[str], where: str, optional: set[str] = frozenset()) -> None:
     missing = sorted(required - set(section))
     unknown = sorted(set(section) - required - optional)

@@ -4,8 +4,8 @@
 # 5.625 mm, 12 yaw and 24 roll / pitch bins, up to 8 keypoints; model=cliport_cpu). The two tasks
 # train side by side, one CPU thread each, for STEPS steps at batch 1 (a step budget rather than a
 # time limit, so the result does not depend on how busy the machine is); every checkpoint is scored on 5
-# val episodes, the best on 50 test episodes, beside the random agent, the oracle and the oracle
-# rounded to the mode's labels (the ceiling of a model that predicts every label exactly); then
+# val episodes, the best on 50 test episodes, beside the random agent and the oracle (50 episodes)
+# and the oracle rounded to the mode's labels (20; the ceiling of a model that predicts every label exactly); then
 # report.md. Run it on an otherwise idle machine.
 #   ./scripts/experiments/sixdof.sh [OUT_DIR] [STEPS]
 set -euo pipefail
@@ -25,9 +25,10 @@ one_task() {  # TASK: demos, train, score every checkpoint on val, the best on t
       steps="$STEPS" save_every=$((STEPS / 4)) val_every=$((STEPS / 4)) run_dir="$RUN"
   $PY scripts/eval.py "${COMMON[@]}" task="$T" split=val checkpoint=all n_episodes=5 run_dir="$RUN"
   $PY scripts/eval.py "${COMMON[@]}" task="$T" split=test checkpoint=best n_episodes=50 save_viz=true save_video=true run_dir="$RUN"
-  for AGENT in random oracle oracle_labels; do
+  for AGENT in random oracle; do
     $PY scripts/eval.py "${COMMON[@]}" task="$T" split=test agent=$AGENT n_episodes=50 run_dir="$OUT/baselines"
   done
+  $PY scripts/eval.py "${COMMON[@]}" task="$T" split=test agent=oracle_labels n_episodes=20 run_dir="$OUT/baselines"
 }
 mkdir -p "$OUT"
 one_task pour-water-color-seen-colors > "$OUT/pour-water-color-seen-colors.log" 2>&1 &
