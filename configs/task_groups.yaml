@@ -15,6 +15,7 @@ cliport-planar-unseen:
 sixdof:
   - pour-water-color-seen-colors
   - pour-water-size
+  - pour-water-size-unseen-sizes
   - pour-water-relative
   - open-drawer
   - close-drawer

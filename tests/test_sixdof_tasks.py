@@ -77,6 +77,24 @@ def test_pour_size_names_the_container_of_that_size(envs):
     assert asked == {"larger", "smaller"}
 
 
+def test_pour_size_unseen_sizes_holds_out_the_evaluated_radii(envs):
+    ranges = {}
+    for split in ("train", "test"):
+        env, _ = envs("pour-water-size-unseen-sizes", split)
+        u = env.unwrapped
+        assert u.sizes == "unseen"
+        for i in range(3):
+            env.reset(seed=episode_seed(split, i))
+            radii = sorted(u.container_radii[id(c)] for c in u.containers)
+            ranges.setdefault(split, []).append(radii)
+    small, large = type(u).SMALL_RADII, type(u).LARGE_RADII
+    mid_small, mid_large = sum(small) / 2, sum(large) / 2
+    for s, l in ranges["train"]:
+        assert small[0] <= s <= mid_small and large[0] <= l <= mid_large
+    for s, l in ranges["test"]:
+        assert mid_small <= s <= small[1] and mid_large <= l <= large[1]
+
+
 def test_pour_relative_names_the_neighbour_on_that_side(envs):
     env, _ = envs("pour-water-relative")
     for seed in range(6):

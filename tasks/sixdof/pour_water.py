@@ -228,23 +228,44 @@ class PourWaterColor(Task):
 
 
 @register_task("pour-water-size")
+@register_task("pour-water-size-unseen-sizes", sizes="unseen")
 class PourWaterSize(PourWaterColor):
     """Pour the water into the larger (or the smaller) of two containers of one colour.
 
     **Scene:** as ``pour-water-color``, with two containers of the same colour (from the seen
     colours) whose radii differ: one from ``SMALL_RADII``, one from ``LARGE_RADII`` (metres), so
-    size is the only cue. **Randomisations:** which size is asked for, both radii, the colour, the
-    positions, the cup's yaw. **Instruction:** "pour the water into the {larger|smaller} container".
-    **Success / reward / oracle:** as ``pour-water-color``, for the named container.
+    size is the only cue. **Size split:** ``pour-water-size`` draws from the whole of both ranges
+    in every split; ``pour-water-size-unseen-sizes`` trains on the lower half of each range and is
+    validated / tested on the upper half, so every evaluated pair of radii is new (and inside the
+    ranges the oracle is measured on). **Randomisations:** which size is asked for, both radii, the
+    colour, the positions, the cup's yaw. **Instruction:** "pour the water into the
+    {larger|smaller} container". **Success / reward / oracle:** as ``pour-water-color``, for the
+    named container.
     """
 
     SMALL_RADII = (0.05, 0.056)
     LARGE_RADII = (0.072, 0.08)
+    SIZE_VARIANTS = ("all", "unseen")
+
+    def __init__(self, *args, sizes: str = "all", **kwargs):
+        if sizes not in self.SIZE_VARIANTS:
+            raise ValueError(f"unknown size variant '{sizes}'; expected one of {self.SIZE_VARIANTS}")
+        self.sizes = sizes  # before Task.__init__, which builds the first scene
+        super().__init__(*args, **kwargs)
+
+    def radius_range(self, bounds: tuple[float, float]) -> tuple[float, float]:
+        """The part of ``bounds`` (metres) this split draws radii from (see the size split)."""
+        if self.sizes == "all":
+            return bounds
+        lo, hi = bounds
+        mid = (lo + hi) / 2
+        return (lo, mid) if self.split == "train" else (mid, hi)
 
     def _load_objects(self, rng, options):
         colour = str(rng.choice(list(goal_colors("seen", self.split))))
         which = str(rng.choice(["larger", "smaller"]))
-        small, large = float(rng.uniform(*self.SMALL_RADII)), float(rng.uniform(*self.LARGE_RADII))
+        small = float(rng.uniform(*self.radius_range(self.SMALL_RADII)))
+        large = float(rng.uniform(*self.radius_range(self.LARGE_RADII)))
         radii = [large, small] if which == "larger" else [small, large]
         self._build(rng, [colour, colour], radii, self._layout(rng, radii))
         self.episode.update(target_size=which, color=colour)
