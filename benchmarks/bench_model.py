@@ -279,11 +279,13 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int], peak: dict) -
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
     exact = next((r for r in results if r["variant"] == "fft"), None)
-    lines.append(f"Matmul peak at these threads: fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s" + (
-        f"; the exact model's {exact['gflop_per_sample'][str(batch_sizes[0])]:.0f} GFLOP per training sample "
-        f"(B={batch_sizes[0]}) take at least {exact['gflop_per_sample'][str(batch_sizes[0])] / peak['fp32']:.1f} s in fp32 "
-        f"and {exact['gflop_per_sample'][str(batch_sizes[0])] / peak['bf16']:.1f} s in bf16 at that peak "
-        f"(CLIPort's 125 s / 20 = {ref['train_s'] / TARGETS['train_speedup']:.2f} s)" if exact else ""))
+    floor = ""
+    if exact:
+        gflop = exact["gflop_per_sample"][str(batch_sizes[0])]
+        floor = (f"; the exact model's {gflop:.0f} GFLOP per training sample (B={batch_sizes[0]}) take at least "
+                 f"{gflop / peak['fp32']:.1f} s in fp32 and {gflop / peak['bf16']:.1f} s in bf16 at that peak "
+                 f"(CLIPort's 125 s / 20 = {ref['train_s'] / TARGETS['train_speedup']:.2f} s)")
+    lines.append(f"Matmul peak at these threads: fp32 {peak['fp32']:.0f} GFLOP/s, bf16 {peak['bf16']:.0f} GFLOP/s" + floor)
     lines.append("Correlation alone (fwd+bwd, 36 x 3 x 64 x 64 over 320 x 160): " +
                  ", ".join(f"{k} {v:.2f} s" for k, v in corr.items()))
     for r in results:

@@ -125,9 +125,12 @@ class OraclePolicy:
     """The task's scripted expert (privileged by construction: the reference upper bound).
 
     With ``labels`` (``agent=oracle_labels``) each action is rounded to that mode's training labels
-    (cell centres, yaw / roll / pitch bin centres, gripper) and decoded as a prediction is, losing
-    the oracle's execution options (approach, straight, speed, hold): the score of a model that
-    predicts every label exactly, i.e. the ceiling the mode's discretisation leaves a learned policy.
+    (cell centres, yaw / roll / pitch bin centres, gripper) and decoded by ``labels.decode``, losing
+    the oracle's execution options (straight, speed, hold; approach / retreat become the mode's).
+    In 6-DoF mode that is how a prediction is decoded, so the score is that of a model that
+    predicts every label exactly: the ceiling the mode's discretisation leaves a learned policy. In
+    planar mode z stays the oracle's, where :class:`ModelPolicy` takes it from the heightmap
+    (``PlanarPrimitive``): an upper bound there.
     """
 
     privileged = True
