@@ -18,6 +18,7 @@ from cliport6d.models import (
     CheckpointError, InputShapeError, ModelConfigError, WeightsUnavailableError, build_model, load_checkpoint,
     save_checkpoint,
 )
+from cliport6d.models.blocks import Conv2d
 from cliport6d.models.transport import CORRELATIONS, correlate, rotated_crops, rotation_angles
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -146,6 +147,42 @@ def test_correlation_methods_agree_in_value_and_gradient():
     for method in ("fft", "unfold"):
         for a, b in zip(results[method], results["conv"]):
             assert torch.allclose(a, b, atol=1e-3), method
+
+
+@pytest.mark.parametrize("channels_last", [False, True])
+@pytest.mark.parametrize("n, c, hw, o, k, stride, bias", [
+    (6, 32, (2, 2), 16, 3, 1, False),   # the semantic decoder's first conv, in small
+    (2, 8, (3, 5), 64, 3, 1, True),     # odd, non-square map
+    (3, 16, (8, 7), 32, 3, 2, False),   # strided (a ResNet level's 3x3)
+    (4, 8, (2, 2), 16, 1, 1, True),     # 1x1
+])
+def test_matmul_convolution_matches_native(n, c, hw, o, k, stride, bias, channels_last):
+    torch.manual_seed(0)
+    conv = Conv2d(c, o, k, stride=stride, padding=k // 2, bias=bias).double()
+    if channels_last:
+        conv.to(memory_format=torch.channels_last)
+    x = torch.randn(n, c, *hw, dtype=torch.float64).contiguous(memory_format=torch.channels_last).requires_grad_()
+    assert conv.matmul_path(x)
+    grads = []
+    for forward in (conv, lambda t: torch.nn.functional.conv2d(t, conv.weight, conv.bias, stride, k // 2)):
+        y = forward(x)
+        (y * torch.linspace(-1, 1, y.numel(), dtype=y.dtype).view_as(y)).sum().backward()
+        grads.append((y.detach(), x.grad.clone(), conv.weight.grad.clone()))
+        x.grad = conv.weight.grad = None
+    for a, b in zip(*grads):
+        assert a.shape == b.shape
+        assert torch.allclose(a, b, atol=1e-10)
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # the bf16 model's path: bf16 in, bf16 out
+        y = conv.float()(x.detach().float())
+    assert y.dtype == torch.bfloat16
+    assert torch.allclose(y.float(), grads[1][0].float(), rtol=0.05, atol=0.05)
+
+
+def test_native_convolution_keeps_large_maps():
+    conv = Conv2d(16, 16, 3, padding=1)
+    assert conv.matmul_path(torch.zeros(1, 16, 8, 8))       # 64 output positions <= 16 * 3 * 3
+    assert not conv.matmul_path(torch.zeros(1, 16, 16, 16))  # 256 > 144: oneDNN's direct convolution
+    assert not Conv2d(16, 16, 3, padding=0).matmul_path(torch.zeros(1, 16, 2, 2))  # unpadded: native
 
 
 # ------------------------------------------------------------------------------------------------

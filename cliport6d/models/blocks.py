@@ -13,6 +13,62 @@ import torch.nn.functional as F
 NORMS = ("none", "batch", "group")
 
 
+def conv2d_as_matmul(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, stride: int,
+                     padding: int) -> torch.Tensor:
+    """A convolution computed as one matmul over the ``k*k`` shifted windows of ``x``.
+
+    ``x`` (N, C, H, W), ``weight`` (O, C, k, k) -> (N, O, Ho, Wo) in channels_last memory. The same
+    sums as ``F.conv2d`` in another order; under autocast it runs in the autocast dtype.
+    """
+    n, c, h, w = x.shape
+    o, _, k, _ = weight.shape
+    ho, wo = (h + 2 * padding - k) // stride + 1, (w + 2 * padding - k) // stride + 1
+    if torch.is_autocast_enabled(x.device.type):
+        dtype = torch.get_autocast_dtype(x.device.type)
+        x, weight = x.to(dtype), weight.to(dtype)
+        bias = None if bias is None else bias.to(dtype)
+    xh = x.permute(0, 2, 3, 1)  # (N, H, W, C): a free view of a channels_last tensor
+    if padding:
+        xh = F.pad(xh, (0, 0, padding, padding, padding, padding))
+    # windows in the weight's own memory order, so the weight (and its gradient) need no copy:
+    # (k, k, C) for a channels_last weight (what CLIPort6D.to(channels_last) makes), else (C, k, k)
+    views = [xh[:, i:i + stride * (ho - 1) + 1:stride, j:j + stride * (wo - 1) + 1:stride]
+             for i in range(k) for j in range(k)]
+    if weight.is_contiguous(memory_format=torch.channels_last):
+        windows, w2d = torch.cat(views, dim=3), weight.permute(0, 2, 3, 1).reshape(o, k * k * c)
+    else:
+        windows, w2d = torch.stack(views, dim=4), weight.reshape(o, c * k * k)
+    out = windows.reshape(n * ho * wo, c * k * k) @ w2d.t()
+    if bias is not None:
+        out = out + bias
+    return out.view(n, ho, wo, o).permute(0, 3, 1, 2)
+
+
+class Conv2d(nn.Conv2d):
+    """``nn.Conv2d`` that runs weight-heavy convolutions as a matmul (:func:`conv2d_as_matmul`).
+
+    oneDNN's direct convolution is fast on large maps, but on small maps with many channels (the
+    semantic decoder's 2048 -> 1024 3x3 conv on the 2 x 2 CLIP map of 36 query crops) its backward
+    runs at a few percent of the machine's matmul rate: 14 GFLOP/s in bf16 against ~120 as a
+    matmul, measured by ``benchmarks/bench_conv.py``. The matmul path is taken when its window
+    matrix is no larger than the weight (output positions ``N*Ho*Wo <= out_channels*k*k``), which
+    is where it wins. State-dict keys are ``nn.Conv2d``'s, so checkpoints do not depend on the path.
+    """
+
+    def matmul_path(self, x: torch.Tensor) -> bool:
+        k, s = self.kernel_size[0], self.stride[0]
+        if not (self.kernel_size == (k, k) and self.stride == (s, s) and self.padding == (k // 2, k // 2)
+                and self.dilation == (1, 1) and self.groups == 1 and self.padding_mode == "zeros"):
+            return False
+        positions = x.shape[0] * ((x.shape[2] - 1) // s + 1) * ((x.shape[3] - 1) // s + 1)
+        return positions <= self.out_channels * k * k
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.matmul_path(x):
+            return conv2d_as_matmul(x, self.weight, self.bias, self.stride[0], self.padding[0])
+        return super().forward(x)
+
+
 def make_norm(norm: str, channels: int) -> nn.Module:
     """``none`` (CLIPort's default ``batchnorm: False``), ``batch`` or ``group`` (8 groups or fewer)."""
     if norm == "none":
@@ -46,15 +102,15 @@ class Bottleneck(nn.Module):
         if not project and (in_ch != out_ch or stride != 1):
             raise ValueError("an identity block needs in_ch == out_ch and stride 1")
         self.body = nn.Sequential(
-            nn.Conv2d(in_ch, mid_ch, 1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
-            nn.Conv2d(mid_ch, mid_ch, 3, stride=stride, padding=1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
-            nn.Conv2d(mid_ch, out_ch, 1, bias=False), make_norm(norm, out_ch),
+            Conv2d(in_ch, mid_ch, 1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
+            Conv2d(mid_ch, mid_ch, 3, stride=stride, padding=1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
+            Conv2d(mid_ch, out_ch, 1, bias=False), make_norm(norm, out_ch),
         )
         # CLIPort's shortcut is a stride-2 1x1 conv; subsampling first and a stride-1 1x1 conv is the
         # same map, and sidesteps a oneDNN crash (torch 2.14 CPU, channels_last, e.g. 8 -> 16
         # channels) in the strided 1x1 conv's weight gradient.
         self.shortcut = (
-            nn.Sequential(Subsample(stride), nn.Conv2d(in_ch, out_ch, 1, bias=False), make_norm(norm, out_ch))
+            nn.Sequential(Subsample(stride), Conv2d(in_ch, out_ch, 1, bias=False), make_norm(norm, out_ch))
             if project else nn.Identity()
         )
         self.final_relu = final_relu
@@ -78,8 +134,8 @@ class DoubleConv(nn.Module):
     def __init__(self, in_ch: int, out_ch: int, mid_ch: int, norm: str = "none") -> None:
         super().__init__()
         self.net = nn.Sequential(
-            nn.Conv2d(in_ch, mid_ch, 3, padding=1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
-            nn.Conv2d(mid_ch, out_ch, 3, padding=1, bias=False), make_norm(norm, out_ch), nn.ReLU(inplace=True),
+            Conv2d(in_ch, mid_ch, 3, padding=1, bias=False), make_norm(norm, mid_ch), nn.ReLU(inplace=True),
+            Conv2d(mid_ch, out_ch, 3, padding=1, bias=False), make_norm(norm, out_ch), nn.ReLU(inplace=True),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

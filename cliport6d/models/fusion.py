@@ -14,6 +14,8 @@ from __future__ import annotations
 import torch
 import torch.nn as nn
 
+from cliport6d.models.blocks import Conv2d
+
 MAP_FUSIONS = ("add", "mult", "max", "concat")
 LANGUAGE_FUSIONS = MAP_FUSIONS + ("film",)
 
@@ -29,7 +31,7 @@ def _combine(kind: str, x: torch.Tensor, y: torch.Tensor, conv: nn.Module | None
 
 
 def _concat_conv(channels: int) -> nn.Module:
-    return nn.Sequential(nn.ReLU(), nn.Conv2d(2 * channels, channels, 1, bias=False))
+    return nn.Sequential(nn.ReLU(), Conv2d(2 * channels, channels, 1, bias=False))
 
 
 class MapFusion(nn.Module):

@@ -16,7 +16,7 @@ from typing import Sequence
 import torch
 import torch.nn as nn
 
-from cliport6d.models.blocks import Bottleneck, init_weights, make_norm, resize_to, stage
+from cliport6d.models.blocks import Bottleneck, Conv2d, init_weights, make_norm, resize_to, stage
 
 
 def level_sizes(size: tuple[int, int], n_levels: int) -> list[tuple[int, int]]:
@@ -47,7 +47,7 @@ class SpatialStream(nn.Module):
                 f"spatial stream needs >= 2 encoder widths and >= len(widths) - 1 decoder widths to climb "
                 f"back to full resolution; got widths={list(widths)}, decoder_widths={list(decoder_widths)}"
             )
-        self.stem = nn.Sequential(nn.Conv2d(in_ch, widths[0], 3, padding=1), make_norm(norm, widths[0]), nn.ReLU(inplace=True))
+        self.stem = nn.Sequential(Conv2d(in_ch, widths[0], 3, padding=1), make_norm(norm, widths[0]), nn.ReLU(inplace=True))
         self.encoder = nn.ModuleList(
             stage(widths[max(i - 1, 0)], w, stride=1 if i == 0 else 2, norm=norm) for i, w in enumerate(widths)
         )

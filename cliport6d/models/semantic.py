@@ -14,7 +14,7 @@ from typing import Sequence
 import torch
 import torch.nn as nn
 
-from cliport6d.models.blocks import DoubleConv, init_weights, resize_to, stage
+from cliport6d.models.blocks import Conv2d, DoubleConv, init_weights, resize_to, stage
 from cliport6d.models.fusion import LanguageFusion
 from cliport6d.models.resnet import level_sizes
 
@@ -26,7 +26,7 @@ class LateralFusion(nn.Module):
 
     def __init__(self, channels: int, lateral_channels: int) -> None:
         super().__init__()
-        self.conv = nn.Sequential(nn.ReLU(), nn.Conv2d(channels + lateral_channels, channels, 1, bias=False))
+        self.conv = nn.Sequential(nn.ReLU(), Conv2d(channels + lateral_channels, channels, 1, bias=False))
 
     def forward(self, x: torch.Tensor, lateral: torch.Tensor) -> torch.Tensor:
         return self.conv(torch.cat([x, resize_to(lateral, tuple(x.shape[-2:]))], dim=1))
@@ -53,7 +53,7 @@ class SemanticStream(nn.Module):
             )
         w = list(widths)
         self.skip = skip
-        self.conv1 = nn.Sequential(nn.Conv2d(in_channels, w[0], 3, padding=1, bias=False), nn.ReLU(inplace=True))
+        self.conv1 = nn.Sequential(Conv2d(in_channels, w[0], 3, padding=1, bias=False), nn.ReLU(inplace=True))
         ins = [w[i] + (skip_channels[i] if skip else 0) for i in range(3)]
         self.ups = nn.ModuleList(DoubleConv(ins[i], w[i + 1], ins[i] // 2, norm=norm) for i in range(3))
         self.stages = nn.ModuleList(stage(w[i], w[i + 1], norm=norm) for i in range(3, 6))
@@ -64,7 +64,7 @@ class SemanticStream(nn.Module):
             nn.ModuleList(LateralFusion(w[i + 1], lateral_channels[i]) for i in range(N_STAGES))
             if lateral_channels is not None else None
         )
-        self.out = nn.Conv2d(w[-1], out_dim, 1)
+        self.out = Conv2d(w[-1], out_dim, 1)
         init_weights(self)
 
     def forward(self, prepool: torch.Tensor, skips: Sequence[torch.Tensor], lang: torch.Tensor | None,
