@@ -39,6 +39,10 @@ SHAPES = [
     ("attention/key: spatial level 3 (stride 2)", 1, 512, 80, 40, 512, 3, 2),
     ("attention/key: stream at 320 x 160", 1, 64, 320, 160, 64, 3, 1),
     ("batch 8 query: semantic conv1", 288, 2048, 2, 2, 1024, 3, 1),
+    ("batch 8 query: spatial level 4 (stride 2)", 288, 1024, 8, 8, 1024, 3, 2),
+    ("batch 8 query: semantic up-block 2", 288, 1024, 8, 8, 512, 3, 1),
+    ("batch 8 query: semantic up-block 3", 288, 512, 16, 16, 256, 3, 1),
+    ("batch 8 attention/key: semantic up-block 1", 8, 2048, 20, 10, 1024, 3, 1),
 ]
 
 

@@ -25,8 +25,9 @@ attention (fwd + bwd) and transport (fwd + bwd), per sample; inference = ``model
 FLOPs per sample: ``torch.utils.flop_counter`` over the (untimed) warm-up step; with the machine's
 matmul peak (fp32 and bf16, same threads) they give the floor no implementation of that
 computation can beat here. Peak memory is the process's maximum resident set (``getrusage``, model
-build included), read after inference (inference peak) and after training with Adam (training
-peak). Prints one markdown table and writes all figures as JSON.
+build included), read after inference (inference peak) and after each batch size's training steps
+with Adam (training peak at that batch; batch sizes run in ascending order). Prints one markdown
+table and writes all figures as JSON.
 """
 
 from __future__ import annotations
@@ -221,7 +222,7 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
         result.setdefault("gflop_per_sample", {})[str(b)] = flops.get_total_flops() / 1e9 / b
         runs = [timed_step(model, batch, opt, loop=variant == "loop") for _ in range(steps)]
         result["train"][str(b)] = {k: min(r[k] for r in runs) / b for k in runs[0]}  # per sample, best of steps
-    result["peak_gb"] = peak_rss_gb()
+        result.setdefault("train_peak_gb", {})[str(b)] = peak_rss_gb()  # batch sizes ascend: this one's peak
     del model, opt
     if variant in ("fft_bf16", "features"):  # each approximation alone, against exact fp32
         result["approximation"] = approximation_cost(model_cfg, mode_cfg, VARIANTS[variant])
@@ -265,7 +266,9 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int], peak: dict) -
     head = ["variant", "params M (trainable)"]
     for b in batch_sizes:
         head += [f"train s/sample @B={b}", f"attn / transport s @B={b}"]
-    head += ["vs loop", "vs CLIPort 125 s", "GFLOP/sample", "infer s", "peak GB infer / train", "CPU stolen"]
+    per_batch = " / ".join(f"B={b}" for b in batch_sizes)
+    head += ["vs loop", f"vs CLIPort 125 s ({per_batch})", "GFLOP/sample", "infer s",
+             f"peak GB infer / train ({per_batch})", "CPU stolen"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in results:
         row = [r["variant"], f"{r['params_M']:.1f} ({r['trainable_M']:.1f})"]
@@ -273,9 +276,12 @@ def table(results: list[dict], corr: dict, batch_sizes: list[int], peak: dict) -
             t = r["train"].get(str(b))
             row += [f"{t['train_s']:.2f}", f"{t['attention_s']:.2f} / {t['transport_s']:.2f}"] if t else ["-", "-"]
         t1 = r["train"][str(batch_sizes[0])]["train_s"]
-        row += [f"{base['train'][str(batch_sizes[0])]['train_s'] / t1:.1f}x" if base else "-", f"{ref['train_s'] / t1:.1f}x",
+        speedup = " / ".join(f"{ref['train_s'] / r['train'][str(b)]['train_s']:.1f}x" if str(b) in r["train"] else "-"
+                             for b in batch_sizes)
+        peaks = " / ".join(f"{r['train_peak_gb'][str(b)]:.2f}" if str(b) in r["train_peak_gb"] else "-" for b in batch_sizes)
+        row += [f"{base['train'][str(batch_sizes[0])]['train_s'] / t1:.1f}x" if base else "-", speedup,
                 f"{r['gflop_per_sample'][str(batch_sizes[0])]:.0f}", f"{r['infer_s']:.2f}",
-                f"{r['infer_peak_gb']:.2f} / {r['peak_gb']:.2f}", f"{r['cpu']['steal_pct']}%"]
+                f"{r['infer_peak_gb']:.2f} / {peaks}", f"{r['cpu']['steal_pct']}%"]
         lines.append("| " + " | ".join(row) + " |")
     lines.append("")
     exact = next((r for r in results if r["variant"] == "fft"), None)

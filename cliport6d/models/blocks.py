@@ -13,6 +13,30 @@ import torch.nn.functional as F
 NORMS = ("none", "batch", "group")
 
 
+class _Windows(torch.autograd.Function):
+    """``(N, H, W, C)`` -> ``(N, Ho, Wo, k*k*C)``: the zero-padded ``k x k`` window under each output
+    position, taps in (row, column) order. Autograd's own backward of pad + slice + cat makes a
+    padded-size zero tensor per tap; this one adds every tap into a single buffer."""
+
+    @staticmethod
+    def forward(ctx, xh: torch.Tensor, k: int, stride: int, padding: int) -> torch.Tensor:
+        n, h, w, c = xh.shape
+        ho, wo = (h + 2 * padding - k) // stride + 1, (w + 2 * padding - k) // stride + 1
+        ctx.geometry = (xh.shape, k, stride, padding, ho, wo)
+        xp = F.pad(xh, (0, 0, padding, padding, padding, padding)) if padding else xh
+        return torch.cat([xp[:, i:i + stride * (ho - 1) + 1:stride, j:j + stride * (wo - 1) + 1:stride]
+                          for i in range(k) for j in range(k)], dim=3)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        (n, h, w, c), k, stride, padding, ho, wo = ctx.geometry
+        gp = grad.new_zeros(n, h + 2 * padding, w + 2 * padding, c)
+        for t in range(k * k):
+            i, j = divmod(t, k)
+            gp[:, i:i + stride * (ho - 1) + 1:stride, j:j + stride * (wo - 1) + 1:stride] += grad[..., t * c:(t + 1) * c]
+        return gp[:, padding:padding + h, padding:padding + w].contiguous(), None, None, None
+
+
 def conv2d_as_matmul(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None, stride: int,
                      padding: int) -> torch.Tensor:
     """A convolution computed as one matmul over the ``k*k`` shifted windows of ``x``.
@@ -20,27 +44,19 @@ def conv2d_as_matmul(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor |
     ``x`` (N, C, H, W), ``weight`` (O, C, k, k) -> (N, O, Ho, Wo) in channels_last memory. The same
     sums as ``F.conv2d`` in another order; under autocast it runs in the autocast dtype.
     """
-    n, c, h, w = x.shape
-    o, _, k, _ = weight.shape
-    ho, wo = (h + 2 * padding - k) // stride + 1, (w + 2 * padding - k) // stride + 1
+    o, c, k, _ = weight.shape
     if torch.is_autocast_enabled(x.device.type):
         dtype = torch.get_autocast_dtype(x.device.type)
         x, weight = x.to(dtype), weight.to(dtype)
         bias = None if bias is None else bias.to(dtype)
-    xh = x.permute(0, 2, 3, 1)  # (N, H, W, C): a free view of a channels_last tensor
-    if padding:
-        xh = F.pad(xh, (0, 0, padding, padding, padding, padding))
-    # windows in the weight's own memory order, so the weight (and its gradient) need no copy:
-    # (k, k, C) for a channels_last weight (what CLIPort6D.to(channels_last) makes), else (C, k, k)
-    views = [xh[:, i:i + stride * (ho - 1) + 1:stride, j:j + stride * (wo - 1) + 1:stride]
-             for i in range(k) for j in range(k)]
-    if weight.is_contiguous(memory_format=torch.channels_last):
-        windows, w2d = torch.cat(views, dim=3), weight.permute(0, 2, 3, 1).reshape(o, k * k * c)
-    else:
-        windows, w2d = torch.stack(views, dim=4), weight.reshape(o, c * k * k)
-    out = windows.reshape(n * ho * wo, c * k * k) @ w2d.t()
-    if bias is not None:
-        out = out + bias
+    windows = _Windows.apply(x.permute(0, 2, 3, 1), k, stride, padding)  # NHWC: free for channels_last x
+    n, ho, wo, _ = windows.shape
+    # Taps are (k, k, C)-ordered, a channels_last weight's own memory order (CLIPort6D keeps its
+    # weights channels_last), so the weight and its gradient need no copy. linear, not
+    # windows @ w2d.t(): its weight gradient comes out (O, k*k*C)-contiguous, with no transposing
+    # copy of the (up to 75 MB) weight either.
+    w2d = weight.permute(0, 2, 3, 1).reshape(o, k * k * c)
+    out = F.linear(windows.reshape(n * ho * wo, k * k * c), w2d, bias)
     return out.view(n, ho, wo, o).permute(0, 3, 1, 2)
 
 

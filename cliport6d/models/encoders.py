@@ -32,7 +32,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from cliport6d.models.blocks import resize_to
+from cliport6d.models.blocks import Conv2d, resize_to
 from cliport6d.models.errors import ModelConfigError, WeightsUnavailableError
 from cliport6d.models.resnet import level_sizes
 
@@ -155,6 +155,10 @@ class OpenClipResNet(nn.Module):
     def __init__(self, visual: nn.Module) -> None:
         super().__init__()
         visual.attnpool = None  # unused (and fixed to 224 px inputs); dropping it saves 15M params
+        for m in visual.modules():
+            if type(m) is nn.Conv2d:
+                # same parameters and maps; layer4 on the 2 x 2 maps of 36 query crops takes the matmul path
+                m.__class__ = Conv2d
         self.visual = visual
         self.norm = ClipNormalize()
         widths = [layer[-1].conv3.out_channels for layer in (visual.layer1, visual.layer2, visual.layer3, visual.layer4)]
