@@ -101,7 +101,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
             elif cfg.agent == "random":
                 policy = RandomPolicy(spec, mode, seed=int(cfg.seed))
             else:
-                policy = OraclePolicy(spec if cfg.agent == "oracle_labels" else None)
+                policy = OraclePolicy(spec if cfg.agent == "oracle_labels" else None, mode)
             ck_name = ckpt_path.name if ckpt_path is not None else "-"
             n_demos = ck.extra.get("n_demos") if ck is not None else None
             viz_dir = out_dir / "viz" / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name).removesuffix(".json")

@@ -15,6 +15,7 @@ import torch
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.data.labels import LabelSpec, decode, encode
+from cliport6d.geometry import bin_to_yaw
 from cliport6d.perception import TopDown
 
 
@@ -39,6 +40,22 @@ class PlanarPrimitive:
         r, c = rc
         w = self.window
         return float(height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1].max())
+
+    def keypoints(self, cells: np.ndarray, yaws: np.ndarray, height: np.ndarray, spec: LabelSpec) -> KeypointSequence:
+        """CLIPort's primitive: grasp at the first (cell, yaw), release at the second.
+
+        ``cells`` (2, 2) int rows / columns, ``yaws`` (2,) radians, ``height`` (H, W) the top-down
+        height map the cells index. Every planar policy executes through this, so a label-perfect
+        prediction executes exactly as the oracle's rounded labels do.
+        """
+        out = []
+        for k, (rc, yaw) in enumerate(zip(np.asarray(cells), np.asarray(yaws))):
+            surface = self.surface(height, (int(rc[0]), int(rc[1])))
+            z = surface - self.pick_depth if k == 0 else surface + self.place_clearance
+            pos = spec.heightmap.pixel_to_world(np.asarray(rc), height=max(z, self.min_z))
+            out.append(Keypoint.from_euler(pos, (0.0, 0.0, float(yaw)), gripper=GRIPPER_CLOSED if k == 0 else GRIPPER_OPEN,
+                                           approach=spec.approach, retreat=spec.approach))
+        return KeypointSequence(tuple(out))
 
 
 class ModelPolicy:
@@ -67,23 +84,18 @@ class ModelPolicy:
         pred = self.model.predict(torch.from_numpy(topdown.color[None]), torch.from_numpy(topdown.height[None]), [instruction])
         self.last_prediction = pred
         kps = pred.keypoints[0]
+        if not self.spec.sixdof:
+            return self.primitive.keypoints(np.array([(p.row, p.col) for p in kps]), np.array([p.yaw for p in kps]),
+                                            topdown.height, self.spec)
         oracle = env.unwrapped.oracle() if self.privileged else None
         if self.privileged_keypoint_count and oracle is not None:
             kps = kps[: len(oracle)]
         out = []
         for k, p in enumerate(kps):
-            if self.spec.sixdof:
-                grip = p.gripper if p.gripper is not None else GRIPPER_OPEN
-                if self.privileged_gripper and oracle is not None and k < len(oracle):
-                    grip = oracle[k].gripper
-                out.append(Keypoint.from_euler(p.position, p.euler, gripper=float(grip >= 0.5)))
-            else:
-                # CLIPort's primitive: grasp at the first keypoint, release at the second.
-                surface = self.primitive.surface(topdown.height, (p.row, p.col))
-                z = surface - self.primitive.pick_depth if k == 0 else surface + self.primitive.place_clearance
-                pos = self.spec.heightmap.pixel_to_world(np.array([p.row, p.col]), height=max(z, self.primitive.min_z))
-                out.append(Keypoint.from_euler(pos, (0.0, 0.0, p.yaw), gripper=GRIPPER_CLOSED if k == 0 else GRIPPER_OPEN,
-                                               approach=self.spec.approach, retreat=self.spec.approach))
+            grip = p.gripper if p.gripper is not None else GRIPPER_OPEN
+            if self.privileged_gripper and oracle is not None and k < len(oracle):
+                grip = oracle[k].gripper
+            out.append(Keypoint.from_euler(p.position, p.euler, gripper=float(grip >= 0.5)))
         return KeypointSequence(tuple(out))
 
 
@@ -103,21 +115,20 @@ class RandomPolicy:
         h, w = self.spec.heightmap.shape
         occupied = np.argwhere(topdown.height > self.min_height)
         n = 2 if not self.spec.sixdof else int(self.rng.integers(2, self.spec.max_keypoints + 1))
-        out = []
+        cells, yaws, out = [], [], []
         for k in range(n):
             rc = occupied[self.rng.integers(len(occupied))] if (k == 0 and len(occupied)) else self.rng.integers([0, 0], [h, w])
             yaw = float(self.rng.uniform(-np.pi, np.pi))
-            surface = self.primitive.surface(topdown.height, tuple(rc))
+            cells.append(rc)
+            yaws.append(yaw)
             if self.spec.sixdof:
                 z = float(self.rng.uniform(0.0, min(0.4, self.spec.heightmap.z_range)))
                 rp = self.spec.bin_to_roll_pitch(self.rng.integers(0, self.spec.roll_pitch_bins, 2))
+                surface = self.primitive.surface(topdown.height, tuple(rc))
                 out.append(Keypoint.from_euler(self.spec.heightmap.pixel_to_world(rc, height=max(z, surface)),
                                                (rp[0], rp[1], yaw), gripper=float(self.rng.random() < 0.5)))
-            else:
-                z = surface - self.primitive.pick_depth if k == 0 else surface + self.primitive.place_clearance
-                out.append(Keypoint.from_euler(self.spec.heightmap.pixel_to_world(rc, height=max(z, self.primitive.min_z)),
-                                               (0.0, 0.0, yaw), gripper=GRIPPER_CLOSED if k == 0 else GRIPPER_OPEN,
-                                               approach=self.spec.approach, retreat=self.spec.approach))
+        if not self.spec.sixdof:
+            return self.primitive.keypoints(np.array(cells), np.array(yaws), topdown.height, self.spec)
         return KeypointSequence(tuple(out))
 
 
@@ -125,23 +136,27 @@ class OraclePolicy:
     """The task's scripted expert (privileged by construction: the reference upper bound).
 
     With ``labels`` (``agent=oracle_labels``) each action is rounded to that mode's training labels
-    (cell centres, yaw / roll / pitch bin centres, gripper) and decoded by ``labels.decode``, losing
-    the oracle's execution options (straight, speed, hold; approach / retreat become the mode's).
-    In 6-DoF mode that is how a prediction is decoded, so the score is that of a model that
-    predicts every label exactly: the ceiling the mode's discretisation leaves a learned policy. In
-    planar mode z stays the oracle's, where :class:`ModelPolicy` takes it from the heightmap
-    (``PlanarPrimitive``): an upper bound there.
+    (cell centres, yaw / roll / pitch bin centres, gripper) and executed the way
+    :class:`ModelPolicy` executes a prediction of those labels, losing the oracle's execution
+    options (straight, speed, hold; approach / retreat become the mode's): 6-DoF through
+    ``labels.decode``, planar through :meth:`PlanarPrimitive.keypoints` (z from the heightmap).
+    The score is that of a model that predicts every label exactly: the ceiling the mode's
+    discretisation and primitive leave a learned policy.
     """
 
     privileged = True
     last_prediction = None
 
-    def __init__(self, labels: LabelSpec | None = None):
+    def __init__(self, labels: LabelSpec | None = None, mode: dict | None = None):
         self.labels = labels
+        self.primitive = PlanarPrimitive.from_mode(mode or {})
 
     def __call__(self, topdown: TopDown, instruction: str, env: Any) -> KeypointSequence | None:
         action = env.unwrapped.oracle()
         if action is None or self.labels is None:
             return action
         y = encode(action, self.labels)
+        if not self.labels.sixdof:
+            return self.primitive.keypoints(y["rc"], bin_to_yaw(y["yaw_bin"], self.labels.n_rotations), topdown.height,
+                                            self.labels)
         return decode(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"], self.labels)
