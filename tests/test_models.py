@@ -178,6 +178,21 @@ def test_matmul_convolution_matches_native(n, c, hw, o, k, stride, bias, channel
     assert torch.allclose(y.float(), grads[1][0].float(), rtol=0.05, atol=0.05)
 
 
+def test_inference_weight_cast_is_reused_until_the_weight_changes():
+    torch.manual_seed(0)
+    conv = Conv2d(8, 8, 3, padding=1).eval()
+    x = torch.randn(2, 8, 16, 16)
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        a = conv(x)
+        assert conv.autocast_weight(x) is conv.autocast_weight(x)  # one cast, kept
+        conv.weight.mul_(2.0)  # an in-place update (as an optimiser step or load_state_dict makes)
+        b = conv(x)
+    bias = conv.bias.detach()[:, None, None]
+    assert torch.allclose(b.float() - bias, 2 * (a.float() - bias), rtol=0.02, atol=0.05)
+    conv.train()
+    assert conv._cast is None
+
+
 def test_native_convolution_keeps_large_maps():
     conv = Conv2d(16, 16, 3, padding=1)
     assert conv.matmul_path(torch.zeros(1, 16, 8, 8))       # 64 output positions <= 16 * 3 * 3

@@ -65,11 +65,34 @@ class Conv2d(nn.Conv2d):
 
     oneDNN's direct convolution is fast on large maps, but on small maps with many channels (the
     semantic decoder's 2048 -> 1024 3x3 conv on the 2 x 2 CLIP map of 36 query crops) its backward
-    runs at a few percent of the machine's matmul rate: 14 GFLOP/s in bf16 against ~120 as a
-    matmul, measured by ``benchmarks/bench_conv.py``. The matmul path is taken when its window
+    runs at a few percent of the machine's matmul rate: forward + backward at 16 GFLOP/s in bf16
+    against 174 as a matmul on 2 cores (``benchmarks/bench_conv.py``). The matmul path is taken when its window
     matrix is no larger than the weight (output positions ``N*Ho*Wo <= out_channels*k*k``), which
     is where it wins. State-dict keys are ``nn.Conv2d``'s, so checkpoints do not depend on the path.
+
+    Without autograd (inference, and the frozen CLIP tower in training) the weight's autocast copy
+    is kept until the weight changes (its version counter) or training mode is set: casting every
+    fp32 weight on every call costs a bf16 model at batch 1 more memory traffic than its matmuls.
     """
+
+    _cast: tuple[tuple, torch.Tensor] | None = None
+
+    def train(self, mode: bool = True) -> "Conv2d":
+        if mode:
+            self._cast = None  # trainable weights change every step; do not hold a stale copy
+        return super().train(mode)
+
+    def autocast_weight(self, x: torch.Tensor) -> torch.Tensor:
+        """The weight as the convolution will use it: in autocast's dtype when autocast is on."""
+        if not torch.is_autocast_enabled(x.device.type):
+            return self.weight
+        dtype = torch.get_autocast_dtype(x.device.type)
+        if torch.is_grad_enabled():
+            return self.weight.to(dtype)
+        key = (dtype, self.weight.data_ptr(), self.weight._version)
+        if self._cast is None or self._cast[0] != key:
+            self._cast = (key, self.weight.detach().to(dtype))
+        return self._cast[1]
 
     def matmul_path(self, x: torch.Tensor) -> bool:
         k, s = self.kernel_size[0], self.stride[0]
@@ -80,9 +103,10 @@ class Conv2d(nn.Conv2d):
         return positions <= self.out_channels * k * k
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        weight = self.autocast_weight(x)
         if self.matmul_path(x):
-            return conv2d_as_matmul(x, self.weight, self.bias, self.stride[0], self.padding[0])
-        return super().forward(x)
+            return conv2d_as_matmul(x, weight, self.bias, self.stride[0], self.padding[0])
+        return self._conv_forward(x, weight, self.bias)
 
 
 def make_norm(norm: str, channels: int) -> nn.Module:
