@@ -12,7 +12,6 @@ faster column. Best of ``--repeats``; GFLOP/s = the convolution's 2*MACs over th
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 

@@ -66,9 +66,9 @@ class Conv2d(nn.Conv2d):
     oneDNN's direct convolution is fast on large maps, but on small maps with many channels (the
     semantic decoder's 2048 -> 1024 3x3 conv on the 2 x 2 CLIP map of 36 query crops) its backward
     runs at a few percent of the machine's matmul rate: forward + backward at 16 GFLOP/s in bf16
-    against 174 as a matmul on 2 cores (``benchmarks/bench_conv.py``). The matmul path is taken when its window
-    matrix is no larger than the weight (output positions ``N*Ho*Wo <= out_channels*k*k``), which
-    is where it wins. State-dict keys are ``nn.Conv2d``'s, so checkpoints do not depend on the path.
+    against 174 as a matmul on 2 cores (``benchmarks/bench_conv.py``). The matmul path is taken
+    when its window matrix is no larger than the weight (output positions
+    ``N*Ho*Wo <= out_channels*k*k``), which is where it wins. State-dict keys are ``nn.Conv2d``'s, so checkpoints do not depend on the path.
 
     Without autograd (inference, and the frozen CLIP tower in training) the weight's autocast copy
     is kept until the weight changes (its version counter) or training mode is set: casting every
@@ -79,7 +79,9 @@ class Conv2d(nn.Conv2d):
 
     def train(self, mode: bool = True) -> "Conv2d":
         if mode:
-            self._cast = None  # trainable weights change every step; do not hold a stale copy
+            # the version key already rules out a stale copy; training casts afresh every step
+            # (the weights change), so a kept copy would only hold memory
+            self._cast = None
         return super().train(mode)
 
     def autocast_weight(self, x: torch.Tensor) -> torch.Tensor:
