@@ -1,7 +1,7 @@
 """Speed and memory of the model at CLIPort's full size, against CLIPort-style transports.
 
     .venv/bin/python benchmarks/bench_model.py [--out benchmarks/results/model.json] [--batch 1 8]
-        [--variants loop conv unfold fft fft_bf16 features features_bf16] [--steps 1] [--threads N]
+        [--variants loop conv unfold fft fft_bf16 fft_bf16_grads features features_bf16] [--steps 1] [--threads N]
 
 Full size: configs/model/cliport.yaml (two streams, CLIP RN50 with random frozen weights, ResNet
 widths 64..1024) on configs/mode/planar.yaml (320 x 160 cells of 3.125 mm, 36 rotations, crop 64).
@@ -13,6 +13,7 @@ Each variant runs in its own subprocess so its peak resident memory is its own:
   (CLIPort's implementation);
 * ``unfold`` / ``fft``: batched, correlation by unfolded-window matmul / FFT (``fft`` is the default);
 * ``*_bf16``: ``precision: bf16`` (bfloat16 autocast of the conv streams);
+* ``fft_bf16_grads``: ``fft_bf16`` with ``optim.step_in_backward: false`` (the memory gradients take);
 * ``features*``: ``query_rotation: features``, the named approximation (query network once, its
   features rotated). The cost of each approximation (``features``, ``bf16``) is measured against
   the exact fp32 model with the same weights: relative error of the transport volume and the rank
@@ -20,13 +21,16 @@ Each variant runs in its own subprocess so its peak resident memory is its own:
 
 The CLIPort-style transports (``loop``, ``conv``) and ``unfold`` run at batch 1 only (``BATCH_1_ONLY``).
 
-Timings: a training step (forward + backward + Adam step) split into encoding (frozen CLIP + text),
-attention (fwd + bwd) and transport (fwd + bwd), per sample; inference = ``model.act`` at batch 1.
+Timings: a training step (forward + backward + optimiser step) split into encoding (frozen CLIP +
+text), attention (fwd + bwd) and transport (fwd + bwd), per sample; the optimiser is the trainer's
+(``cliport6d.train.make_optimizer`` on configs/train.yaml: AdamW stepped inside backward, so its time
+is in the backward columns; ``fft_bf16_grads`` keeps the gradients for a separate step).
+Inference = ``model.act`` at batch 1, the model in eval mode as a policy holds it.
 FLOPs per sample: ``torch.utils.flop_counter`` over the (untimed) warm-up step; with the machine's
 matmul peak (fp32 and bf16, same threads) they give the floor no implementation of that
 computation can beat here. Peak memory is the process's maximum resident set (``getrusage``, model
 build included), read after inference (inference peak) and after each batch size's training steps
-with Adam (training peak at that batch; batch sizes run in ascending order). Prints one markdown
+(training peak at that batch; batch sizes run in ascending order). Prints one markdown
 table and writes all figures as JSON.
 """
 
@@ -57,6 +61,9 @@ VARIANTS = {
     "fft_bf16": {"precision": "bf16"},
     "features": {"transport__query_rotation": "features"},
     "features_bf16": {"transport__query_rotation": "features", "precision": "bf16"},
+    # fft_bf16 with the optimiser holding every gradient until its step (the training default
+    # steps each parameter inside backward; same update)
+    "fft_bf16_grads": {"precision": "bf16", "optim.step_in_backward": False},
 }
 # The CLIPort-style transports take minutes per sample and unfold's window matrix grows by 2.5 GB
 # per sample: they run at batch 1 only (the table shows "-" for larger batches).
@@ -65,16 +72,18 @@ CLIPORT_REFERENCE = {"train_s": 125.0, "attention_s": 5.0, "transport_s": 120.0,
 TARGETS = {"train_speedup": 20.0, "infer_s": 1.0, "peak_gb": 4.0}
 
 
-def load_configs() -> tuple[dict, dict]:
+def load_configs() -> tuple[dict, dict, dict]:
+    """(model, mode, optim) configs: CLIPort's full size and configs/train.yaml's optimiser."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base=None):
         model = OmegaConf.to_container(compose(config_name="model/cliport").model, resolve=True)
         mode = OmegaConf.to_container(compose(config_name="mode/planar").mode, resolve=True)
+        optim = OmegaConf.to_container(compose(config_name="train").optim, resolve=True)
     # Nothing can be downloaded here; random frozen weights cost the same as OpenAI's.
     model["semantic"]["weights"] = model["language"]["weights"] = "random"
-    return model, mode
+    return model, mode, optim
 
 
 def with_changes(cfg: dict, changes: dict) -> dict:
@@ -194,13 +203,21 @@ def _percentile_of_exact_argmax(exact: torch.Tensor, approx: torch.Tensor) -> fl
 
 def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
     """Build, infer (peak RSS so far = inference peak), train (peak RSS = training peak)."""
-    from cliport6d.models import build_model
+    from omegaconf import OmegaConf
 
-    model_cfg, mode_cfg = load_configs()
-    model = build_model(with_changes(model_cfg, VARIANTS[variant]), mode_cfg)
+    from cliport6d.models import build_model
+    from cliport6d.train import make_optimizer
+
+    model_cfg, mode_cfg, optim_cfg = load_configs()
+    changes = dict(VARIANTS[variant])
+    optim_cfg["step_in_backward"] = changes.pop("optim.step_in_backward", optim_cfg["step_in_backward"])
+    model = build_model(with_changes(model_cfg, changes), mode_cfg)
     result = {"variant": variant, "params_M": sum(p.numel() for p in model.parameters()) / 1e6,
               "trainable_M": sum(p.numel() for p in model.trainable_parameters()) / 1e6, "train": {}}
     batch = synthetic_batch(model, 1)
+    # as a policy runs it (ModelPolicy holds the model in eval mode): inference then keeps the
+    # weights' bf16 copies from call to call, which entering training mode drops
+    model.eval()
     infer = []
     for _ in range(3):  # first: warm-up
         t = time.perf_counter()
@@ -208,8 +225,8 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
         infer.append(time.perf_counter() - t)
     result["infer_s"] = min(infer[1:])
     result["infer_peak_gb"] = peak_rss_gb()
-    # fused: the default (foreach) CPU Adam takes ~40 ms per million parameters here, fused ~7
-    opt = torch.optim.Adam(model.trainable_parameters(), lr=1e-4, fused=True)
+    opt = make_optimizer(list(model.trainable_parameters()), OmegaConf.create({"optim": optim_cfg}), world=1)
+    result["optimizer"] = type(opt).__name__
     model.train()
     for b in batch_sizes:
         if b > 1 and variant in BATCH_1_ONLY:
@@ -225,7 +242,7 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
         result.setdefault("train_peak_gb", {})[str(b)] = peak_rss_gb()  # batch sizes ascend: this one's peak
     del model, opt
     if variant in ("fft_bf16", "features"):  # each approximation alone, against exact fp32
-        result["approximation"] = approximation_cost(model_cfg, mode_cfg, VARIANTS[variant])
+        result["approximation"] = approximation_cost(model_cfg, mode_cfg, changes)
     return result
 
 

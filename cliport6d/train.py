@@ -25,6 +25,7 @@ from tqdm import tqdm
 from cliport6d.data.dataset import DemoDataset
 from cliport6d.data.labels import LabelSpec
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
+from cliport6d.optim import InBackwardAdamW
 from cliport6d.task import expand_tasks
 
 
@@ -45,6 +46,26 @@ def _dist() -> tuple[int, int]:
     if world > 1 and not torch.distributed.is_initialized():
         torch.distributed.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
     return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
+
+
+def make_optimizer(params: list[torch.nn.Parameter], cfg: DictConfig, world: int) -> torch.optim.AdamW:
+    """AdamW, stepped inside backward (:class:`InBackwardAdamW`, the same update with no gradient
+    buffers) unless something needs every gradient at once: ``optim.step_in_backward`` is
+    ``auto`` (in backward unless ``grad_clip`` is set or DDP runs), ``true`` or ``false``."""
+    choice = str(cfg.optim.step_in_backward).lower()
+    if choice not in ("auto", "true", "false"):
+        raise ValueError(f"optim.step_in_backward must be auto, true or false; got {choice!r}")
+    blockers = [why for why, on in (("optim.grad_clip is set", bool(cfg.optim.grad_clip)),
+                                    (f"DDP all-reduces gradients ({world} processes)", world > 1)) if on]
+    if choice == "true" and blockers:
+        raise ValueError(f"optim.step_in_backward=true updates each parameter during backward, but "
+                         f"{' and '.join(blockers)}; set optim.step_in_backward=auto or false")
+    lr, wd = float(cfg.optim.lr), float(cfg.optim.weight_decay)
+    if choice == "true" or (choice == "auto" and not blockers):
+        return InBackwardAdamW(params, lr=lr, weight_decay=wd)
+    # fused: one kernel per step instead of a dozen passes over every parameter; on the 2-core CPU
+    # this takes cliport_cpu's optimiser step (54M parameters) from ~0.7 s to ~0.1 s
+    return torch.optim.AdamW(params, lr=lr, weight_decay=wd, fused=True)
 
 
 def make_scheduler(opt: torch.optim.Optimizer, cfg: DictConfig) -> torch.optim.lr_scheduler.LambdaLR:
@@ -113,9 +134,7 @@ def train(cfg: DictConfig) -> Path:
         model = build_model(cfg.model, mode).to(device)
         ck = None
     params = list(model.trainable_parameters())
-    # fused: one kernel per step instead of a dozen passes over every parameter; on the 2-core CPU
-    # this takes cliport_cpu's optimiser step (54M parameters) from ~0.7 s to ~0.1 s
-    opt = torch.optim.AdamW(params, lr=float(cfg.optim.lr), weight_decay=float(cfg.optim.weight_decay), fused=True)
+    opt = make_optimizer(params, cfg, world)
     sched = make_scheduler(opt, cfg)
     if ck is not None:
         opt.load_state_dict(ck.extra["optimizer"])

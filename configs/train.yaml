@@ -27,6 +27,9 @@ optim:
   schedule: constant  # constant | cosine
   warmup_steps: 0
   grad_clip: null
+  # auto | true | false: update each parameter inside backward and free its gradient (the same
+  # AdamW update, 1.1 GB less at full size); auto does so unless grad_clip or DDP needs all gradients
+  step_in_backward: auto
 
 hydra:
   run:

@@ -89,7 +89,8 @@ class Conv2d(nn.Conv2d):
         if not torch.is_autocast_enabled(x.device.type):
             return self.weight
         dtype = torch.get_autocast_dtype(x.device.type)
-        if torch.is_grad_enabled():
+        if torch.is_grad_enabled() or torch.compiler.is_compiling():
+            # compiled graphs fold the cast themselves (inductor freezing); the cache would break the graph
             return self.weight.to(dtype)
         key = (dtype, self.weight.data_ptr(), self.weight._version)
         if self._cast is None or self._cast[0] != key:
