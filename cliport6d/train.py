@@ -1,8 +1,9 @@
 """Behaviour cloning of the two-stream model on demonstration files (the code behind scripts/train.py).
 
 Each step's batch and augmentation come from ``np.random.default_rng([seed, step, rank])``, so a run
-is reproducible and ``resume=true`` continues exactly: the checkpoint holds the model, optimiser,
-scheduler and step, and nothing else carries state from one step to the next.
+is reproducible and ``resume=true`` continues exactly: ``last.pt`` holds the model, optimiser,
+scheduler and step, and nothing else carries state from one step to the next (the ``stepNNNNNNN.pt``
+files that evaluation reads hold the same minus the optimiser).
 
 Under ``torchrun --nproc_per_node=N`` the same code trains with torch DDP (one process per rank,
 gradients all-reduced); run plainly it is one process.
@@ -153,10 +154,12 @@ def train(cfg: DictConfig) -> Path:
     metrics_path = run / "metrics.jsonl"
 
     def save(step: int, val_losses: dict | None) -> None:
-        extra = {"step": step, "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "val": val_losses,
+        extra = {"step": step, "scheduler": sched.state_dict(), "val": val_losses,
                  "tasks": tasks, "n_demos": int(cfg.n_demos), "config": OmegaConf.to_container(cfg, resolve=True)}
+        # Evaluation reads only weights; AdamW's two moments would triple every step file, so only
+        # last.pt (what resume=true reads) carries the optimiser.
         save_checkpoint(ckdir / f"step{step:07d}.pt", model, extra)
-        save_checkpoint(last, model, extra)
+        save_checkpoint(last, model, {**extra, "optimizer": opt.state_dict()})
 
     model.train()
     # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs

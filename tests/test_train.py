@@ -49,8 +49,11 @@ def test_resume_equals_uninterrupted(data_dir, tmp_path):
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert ea["scheduler"]["last_epoch"] == eb["scheduler"]["last_epoch"]
     # and training changed the trainable weights at all
-    first, _ = weights(tmp_path / "resumed", "step0000002.pt")
+    first, e2 = weights(tmp_path / "resumed", "step0000002.pt")
     assert any(not torch.equal(first[k], a[k]) for k in a)
+    # step files are for evaluation (weights); only last.pt carries the optimiser for resume
+    assert "optimizer" not in e2 and e2["step"] == 2
+    assert ea["optimizer"]["state"] and eb["optimizer"]["state"]
 
 
 def test_too_few_demos_is_a_clear_error(data_dir, tmp_path):
