@@ -8,10 +8,12 @@ cd "$ROOT"
 # The suite writes ~4 GB under the temp dir (checkpoints of the full RN50 model); say so up front
 # rather than fail half-way with "No space left on device".
 tmp="${TMPDIR:-/tmp}"
-free_gb=$(df -Pk "$tmp" | awk 'NR==2 {print int($4 / 1048576)}')
-echo "[test] $free_gb GB free under $tmp"
-if [ "$free_gb" -lt 6 ]; then
-  echo "[test] warning: the suite needs ~6 GB free under $tmp; set TMPDIR to a larger disk" >&2
+free_gb=$(df -Pk "$tmp" 2>/dev/null | awk 'NR==2 {print int($4 / 1048576)}') || free_gb=
+if [ -n "$free_gb" ]; then
+  echo "[test] $free_gb GB free under $tmp"
+  if [ "$free_gb" -lt 6 ]; then
+    echo "[test] warning: the suite needs ~6 GB free under $tmp; set TMPDIR to a larger disk" >&2
+  fi
 fi
 set +e
 .venv/bin/python -m pytest -p no:cacheprovider -q "$@"

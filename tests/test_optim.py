@@ -75,3 +75,34 @@ def test_make_optimizer_chooses_and_refuses_clearly():
         make_optimizer(params(), _cfg(True, grad_clip=1.0), world=1)
     with pytest.raises(ValueError, match="must be auto, true or false"):
         make_optimizer(params(), _cfg("sometimes"), world=1)
+
+
+def test_a_discarded_in_backward_adamw_is_freed_and_stops_stepping():
+    import gc
+    import weakref
+
+    net = _net()
+    opt = InBackwardAdamW(net.parameters(), lr=1e-2)
+    gone = weakref.ref(opt)
+    del opt
+    gc.collect()
+    assert gone() is None  # the parameters' hooks do not keep it (and its moments) alive
+    plain = torch.optim.AdamW(net.parameters(), lr=1e-2)
+    before = [p.detach().clone() for p in net.parameters()]
+    net(torch.randn(2, 3, 8, 8)).square().mean().backward()
+    assert all(p.grad is not None for p in net.parameters())  # no stale hook stepped and freed them
+    plain.step()
+    assert all(not torch.equal(b, p) for b, p in zip(before, net.parameters()))
+
+
+def test_a_second_backward_before_step_is_an_error_not_a_second_update():
+    net = _net()
+    opt = InBackwardAdamW(net.parameters(), lr=1e-2)
+    x = torch.randn(2, 3, 8, 8)
+    opt.zero_grad()
+    net(x).square().mean().backward()
+    with pytest.raises(RuntimeError, match="second gradient before step"):
+        net(x).square().mean().backward()
+    opt.step()
+    net(x).square().mean().backward()  # a new step: fine
+    assert all(opt.state[p]["step"] == 2 for p in net.parameters())

@@ -31,7 +31,8 @@ one_run 10 > "$OUT/run-n10.log" 2>&1 &
 P10=$!
 one_run 100 > "$OUT/run-n100.log" 2>&1 &
 P100=$!
-wait $P10 && wait $P100
+rc=0; wait $P10 || rc=1; wait $P100 || rc=1  # both finish before either failure stops the script
+[ "$rc" = 0 ] || { echo "a run failed: see $OUT/run-n*.log" >&2; exit 1; }
 for AGENT in random oracle; do
   $PY scripts/eval.py "${COMMON[@]}" split=test agent=$AGENT n_episodes=50 run_dir="$OUT/baselines"
 done

@@ -13,6 +13,7 @@ cd "$ROOT"
 ./scripts/setup.sh
 OUT="${1:-outputs/experiment-query-rotation}"
 STEPS="${2:-900}"
+[ "$STEPS" -ge 3 ] || { echo "STEPS must be at least 3 (a checkpoint every STEPS / 3)" >&2; exit 2; }
 DATA="${3:-$OUT/data}"
 PY=.venv/bin/python
 TASK=put-blocks-in-bowls-seen-colors
@@ -33,5 +34,6 @@ one_run input > "$OUT/run-n10-input.log" 2>&1 &
 P1=$!
 one_run features > "$OUT/run-n10-features.log" 2>&1 &
 P2=$!
-wait $P1 && wait $P2
+rc=0; wait $P1 || rc=1; wait $P2 || rc=1  # both finish before either failure stops the script
+[ "$rc" = 0 ] || { echo "a run failed: see $OUT/run-n10-*.log" >&2; exit 1; }
 $PY scripts/report.py "$OUT" "$OUT/run-n10-input/results" "$OUT/run-n10-features/results"

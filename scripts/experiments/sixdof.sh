@@ -14,6 +14,7 @@ cd "$ROOT"
 ./scripts/setup.sh
 OUT="${1:-outputs/experiment-sixdof}"
 STEPS="${2:-600}"
+[ "$STEPS" -ge 4 ] || { echo "STEPS must be at least 4 (a checkpoint every STEPS / 4)" >&2; exit 2; }
 PY=.venv/bin/python
 COMMON=(mode=sixdof_cpu threads=1)
 
@@ -35,5 +36,6 @@ one_task pour-water-color-seen-colors > "$OUT/pour-water-color-seen-colors.log" 
 P1=$!
 one_task open-drawer > "$OUT/open-drawer.log" 2>&1 &
 P2=$!
-wait $P1 && wait $P2
+rc=0; wait $P1 || rc=1; wait $P2 || rc=1  # both finish before either failure stops the script
+[ "$rc" = 0 ] || { echo "a run failed: see $OUT/*.log" >&2; exit 1; }
 $PY scripts/report.py "$OUT" "$OUT/run-pour-water-color-seen-colors/results" "$OUT/run-open-drawer/results" "$OUT/baselines/results"
