@@ -7,13 +7,9 @@
 # episodes, the best on 50 test episodes, beside the random and oracle baselines; then report.md.
 # Run it on an otherwise idle machine.
 #   ./scripts/experiments/put_blocks_in_bowls.sh [OUT_DIR] [TRAIN_MIN]
-set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
-cd "$ROOT"
-./scripts/setup.sh
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/experiment-put-blocks}"
 TRAIN_MIN="${2:-60}"
-PY=.venv/bin/python
 TASK=put-blocks-in-bowls-seen-colors
 COMMON=(task=$TASK mode=planar_cpu threads=1)
 $PY scripts/demos.py task=$TASK split=train n=100 data_dir="$OUT/data" mode=planar_cpu workers=2
@@ -27,12 +23,7 @@ one_run() {  # N: train, score every checkpoint on val, the best on test
   $PY scripts/eval.py "${COMMON[@]}" split=test checkpoint=best n_episodes=50 save_viz=true save_video=true run_dir="$RUN"
 }
 mkdir -p "$OUT"
-one_run 10 > "$OUT/run-n10.log" 2>&1 &
-P10=$!
-one_run 100 > "$OUT/run-n100.log" 2>&1 &
-P100=$!
-rc=0; wait $P10 || rc=1; wait $P100 || rc=1  # both finish before either failure stops the script
-[ "$rc" = 0 ] || { echo "a run failed: see $OUT/run-n*.log" >&2; exit 1; }
+side_by_side one_run run-n 10 100
 for AGENT in random oracle; do
   $PY scripts/eval.py "${COMMON[@]}" split=test agent=$AGENT n_episodes=50 run_dir="$OUT/baselines"
 done

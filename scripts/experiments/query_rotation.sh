@@ -7,15 +7,11 @@
 # the planar experiment (steps=100000, stopped at STEPS). Every checkpoint is scored on 10 val
 # episodes, the best on 50 test episodes; then report.md. Demos are made if DATA lacks them.
 #   ./scripts/experiments/query_rotation.sh [OUT_DIR] [STEPS] [DATA]
-set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
-cd "$ROOT"
-./scripts/setup.sh
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/experiment-query-rotation}"
 STEPS="${2:-900}"
 [ "$STEPS" -ge 3 ] || { echo "STEPS must be at least 3 (a checkpoint every STEPS / 3)" >&2; exit 2; }
 DATA="${3:-$OUT/data}"
-PY=.venv/bin/python
 TASK=put-blocks-in-bowls-seen-colors
 COMMON=(task=$TASK mode=planar_cpu threads=1)
 $PY scripts/demos.py task=$TASK split=train n=10 data_dir="$DATA" mode=planar_cpu workers=2
@@ -30,10 +26,5 @@ one_run() {  # ROTATION: train, score every checkpoint on val, the best on test
   $PY scripts/eval.py "${COMMON[@]}" split=test checkpoint=best n_episodes=50 run_dir="$RUN"
 }
 mkdir -p "$OUT"
-one_run input > "$OUT/run-n10-input.log" 2>&1 &
-P1=$!
-one_run features > "$OUT/run-n10-features.log" 2>&1 &
-P2=$!
-rc=0; wait $P1 || rc=1; wait $P2 || rc=1  # both finish before either failure stops the script
-[ "$rc" = 0 ] || { echo "a run failed: see $OUT/run-n10-*.log" >&2; exit 1; }
+side_by_side one_run run-n10- input features
 $PY scripts/report.py "$OUT" "$OUT/run-n10-input/results" "$OUT/run-n10-features/results"

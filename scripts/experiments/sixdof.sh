@@ -8,14 +8,10 @@
 # and the oracle rounded to the mode's labels (20; the ceiling of a model that predicts every label exactly); then
 # report.md. Run it on an otherwise idle machine.
 #   ./scripts/experiments/sixdof.sh [OUT_DIR] [STEPS]
-set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
-cd "$ROOT"
-./scripts/setup.sh
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/experiment-sixdof}"
 STEPS="${2:-600}"
 [ "$STEPS" -ge 4 ] || { echo "STEPS must be at least 4 (a checkpoint every STEPS / 4)" >&2; exit 2; }
-PY=.venv/bin/python
 COMMON=(mode=sixdof_cpu threads=1)
 
 one_task() {  # TASK: demos, train, score every checkpoint on val, the best on test, baselines
@@ -32,10 +28,5 @@ one_task() {  # TASK: demos, train, score every checkpoint on val, the best on t
   $PY scripts/eval.py "${COMMON[@]}" task="$T" split=test agent=oracle_labels n_episodes=20 run_dir="$OUT/baselines"
 }
 mkdir -p "$OUT"
-one_task pour-water-color-seen-colors > "$OUT/pour-water-color-seen-colors.log" 2>&1 &
-P1=$!
-one_task open-drawer > "$OUT/open-drawer.log" 2>&1 &
-P2=$!
-rc=0; wait $P1 || rc=1; wait $P2 || rc=1  # both finish before either failure stops the script
-[ "$rc" = 0 ] || { echo "a run failed: see $OUT/*.log" >&2; exit 1; }
+side_by_side one_task "" pour-water-color-seen-colors open-drawer
 $PY scripts/report.py "$OUT" "$OUT/run-pour-water-color-seen-colors/results" "$OUT/run-open-drawer/results" "$OUT/baselines/results"
