@@ -26,7 +26,7 @@ from tqdm import tqdm
 from cliport6d.data.dataset import DemoDataset
 from cliport6d.data.labels import LabelSpec
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
-from cliport6d.optim import InBackwardAdamW
+from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
 from cliport6d.task import expand_tasks
 
 
@@ -49,19 +49,33 @@ def _dist() -> tuple[int, int]:
     return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
 
 
+MOMENTS = ("fp32", "int8")
+
+
 def make_optimizer(params: list[torch.nn.Parameter], cfg: DictConfig, world: int) -> torch.optim.AdamW:
     """AdamW, stepped inside backward (:class:`InBackwardAdamW`, the same update with no gradient
     buffers) unless something needs every gradient at once: ``optim.step_in_backward`` is
-    ``auto`` (in backward unless ``grad_clip`` is set or DDP runs), ``true`` or ``false``."""
+    ``auto`` (in backward unless ``grad_clip`` is set or DDP runs), ``true`` or ``false``.
+    ``optim.moments: int8`` stores the moments in 8 bits (:class:`InBackwardAdamW8bit`, an
+    approximation; in backward only)."""
     choice = str(cfg.optim.step_in_backward).lower()
     if choice not in ("auto", "true", "false"):
         raise ValueError(f"optim.step_in_backward must be auto, true or false; got {choice!r}")
+    moments = str(cfg.optim.get("moments", "fp32"))
+    if moments not in MOMENTS:
+        raise ValueError(f"optim.moments must be one of {MOMENTS}; got {moments!r}")
     blockers = [why for why, on in (("optim.grad_clip is set", bool(cfg.optim.grad_clip)),
                                     (f"DDP all-reduces gradients ({world} processes)", world > 1)) if on]
-    if choice == "true" and blockers:
-        raise ValueError(f"optim.step_in_backward=true updates each parameter during backward, but "
-                         f"{' and '.join(blockers)}; set optim.step_in_backward=auto or false")
+    if blockers and (choice == "true" or moments == "int8"):
+        what = "optim.moments=int8 is implemented in the in-backward optimiser only" if moments == "int8" else \
+            "optim.step_in_backward=true updates each parameter during backward"
+        raise ValueError(f"{what}, but {' and '.join(blockers)}; "
+                         f"set {'optim.moments=fp32' if moments == 'int8' else 'optim.step_in_backward=auto or false'}")
+    if moments == "int8" and choice == "false":
+        raise ValueError("optim.moments=int8 is implemented in the in-backward optimiser only; set optim.step_in_backward=auto")
     lr, wd = float(cfg.optim.lr), float(cfg.optim.weight_decay)
+    if moments == "int8":
+        return InBackwardAdamW8bit(params, lr=lr, weight_decay=wd)
     if choice == "true" or (choice == "auto" and not blockers):
         return InBackwardAdamW(params, lr=lr, weight_decay=wd)
     # fused: one kernel per step instead of a dozen passes over every parameter; on the 2-core CPU

@@ -30,6 +30,9 @@ optim:
   # auto | true | false: update each parameter inside backward and free its gradient (the same
   # AdamW update, 1.1 GB less at full size); auto does so unless grad_clip or DDP needs all gradients
   step_in_backward: auto
+  # fp32 | int8: int8 is an APPROXIMATION of AdamW, both moments in 8-bit blocks (Dettmers et al.
+  # 2022): 2.2 GB of moments become 0.56 GB at full size; needs the in-backward optimiser
+  moments: fp32
 
 hydra:
   run:

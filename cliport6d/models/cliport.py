@@ -128,7 +128,7 @@ class CLIPort6D(nn.Module):
             attention = Attention(net(Attention.out_channels(n_yaw, feat), cfg["fusion"]["attention"]), n_yaw, feat)
             transport = Transport(net(kd + feat, cfg["fusion"]["transport"]), net(kd + feat, cfg["fusion"]["transport"]),
                                   self.n_rotations, cfg["crop_size"], kd, cfg["transport"]["query_rotation"],
-                                  cfg["transport"]["correlation"])
+                                  cfg["transport"]["correlation"], cfg["transport"]["query_microbatch"])
             pose_heads = (
                 PoseHeads(feat, cfg["heads"]["hidden"], self.max_keypoints, self.n_rotations, z_range, heads["z"],
                           settings.roll_pitch_bins, heads["gripper"], heads["stop"], lang_dim)

@@ -37,7 +37,7 @@ _SECTIONS = {
     "semantic": {"backbone", "weights", "freeze", "decoder_widths", "config"},
     "language": {"encoder", "weights", "freeze", "config"},
     "fusion": {"language", "attention", "transport"},
-    "transport": {"kernel_dim", "correlation", "query_rotation"},
+    "transport": {"kernel_dim", "correlation", "query_rotation", "query_microbatch"},
     "heads": {"pick_yaw", "z", "roll_pitch", "roll_pitch_bins", "gripper", "stop", "feature_dim", "hidden"},
     "input": {"blank_image", "blank_instruction"},
     "loss_weights": set(LOSS_TERMS),
@@ -160,6 +160,8 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
         raise ModelConfigError(f"model.lateral needs both streams (spatial -> semantic); model.streams = {streams}")
     _positive_int(m["crop_size"], "model.crop_size")
     _positive_int(m["transport"]["kernel_dim"], "model.transport.kernel_dim")
+    if m["transport"]["query_microbatch"] is not None:
+        _positive_int(m["transport"]["query_microbatch"], "model.transport.query_microbatch (or null)")
     _positive_int(m["heads"]["feature_dim"], "model.heads.feature_dim")
     _positive_int(m["heads"]["hidden"], "model.heads.hidden")
     if m["crop_size"] % 2:

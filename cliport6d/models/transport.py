@@ -14,6 +14,10 @@ stacked along the output height) and correlated in one batched operation:
   to bound memory);
 * ``conv``: ``F.conv2d`` with the queries as a grouped kernel, as CLIPort does (the baseline).
 
+``query_microbatch`` bounds training memory, exactly: the query network runs on that many crops at
+a time, each micro-batch's activations recomputed in its backward (activation checkpointing), so
+one micro-batch's are alive instead of all ``n_rotations`` crops'; it costs one more query forward.
+
 ``query_rotation`` chooses what is rotated: ``input`` (exact, CLIPort: the query network runs on
 each rotated RGB-D crop) or ``features`` (an approximation: the query network runs once on a wider
 unrotated crop and its output features are rotated; ~n_rotations times cheaper, but the network is
@@ -29,6 +33,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+import torch.utils.checkpoint
 
 from cliport6d.geometry import bin_to_yaw
 from cliport6d.models.streams import ClipFeatures, StreamNet
@@ -137,7 +142,7 @@ class Transport(nn.Module):
     """
 
     def __init__(self, key_net: StreamNet, query_net: StreamNet, n_rotations: int, crop_size: int,
-                 kernel_dim: int, query_rotation: str, correlation: str) -> None:
+                 kernel_dim: int, query_rotation: str, correlation: str, query_microbatch: int | None = None) -> None:
         super().__init__()
         if query_rotation not in QUERY_ROTATIONS:
             raise ValueError(f"unknown query_rotation {query_rotation!r}; expected one of {QUERY_ROTATIONS}")
@@ -146,6 +151,7 @@ class Transport(nn.Module):
         self.key_net, self.query_net = key_net, query_net
         self.n_rotations, self.crop_size, self.kernel_dim = n_rotations, crop_size, kernel_dim
         self.query_rotation, self.correlation = query_rotation, correlation
+        self.query_microbatch = query_microbatch
         self.register_buffer("angles", rotation_angles(n_rotations), persistent=False)
 
     def key(self, rgbd: torch.Tensor, clip: ClipFeatures | None, lang: torch.Tensor | None) -> torch.Tensor:
@@ -162,13 +168,28 @@ class Transport(nn.Module):
             crops = rotated_crops(src, pivots, self.angles, self.crop_size)  # (N, R, 4, h, w)
             flat = crops.flatten(0, 1)
             flat_lang = None if lang is None else lang.repeat_interleave(self.n_rotations, dim=0)
-            out = self.query_net(flat, clip_fn(flat[:, :3]), flat_lang)
+            out = self._query_net(flat, clip_fn(flat[:, :3]), flat_lang)
             return out.reshape(crops.shape[0], self.n_rotations, *out.shape[1:])
         side = wide_crop_size(self.crop_size)
         wide = rotated_crops(src, pivots, torch.zeros_like(self.angles[:1]), side)[:, 0]  # (N, 4, s, s), unrotated
-        feats = self.query_net(wide, clip_fn(wide[:, :3]), lang)
+        feats = self._query_net(wide, clip_fn(wide[:, :3]), lang)
         centre = torch.full((feats.shape[0], 2), float(side // 2), device=feats.device)
         return rotated_crops(feats.float(), centre, self.angles, self.crop_size)
+
+    def _query_net(self, rgbd: torch.Tensor, clip: ClipFeatures | None, lang: torch.Tensor | None) -> torch.Tensor:
+        """The query network on ``(M, 4, h, w)`` crops, in micro-batches of ``query_microbatch``
+        crops under activation checkpointing when gradients flow: exact, one more forward per step,
+        and only one micro-batch's activations alive at a time in backward."""
+        mb = self.query_microbatch
+        if not mb or not torch.is_grad_enabled() or rgbd.shape[0] <= mb:
+            return self.query_net(rgbd, clip, lang)
+        outs = []
+        for i in range(0, rgbd.shape[0], mb):
+            part = slice(i, i + mb)
+            c = None if clip is None else (clip[0][part], [s[part] for s in clip[1]])
+            outs.append(torch.utils.checkpoint.checkpoint(self.query_net, rgbd[part], c, None if lang is None else lang[part],
+                                                          use_reentrant=False))
+        return torch.cat(outs)
 
     def forward(self, key: torch.Tensor, queries: torch.Tensor, index: torch.Tensor,
                 film: torch.Tensor | None = None) -> torch.Tensor:

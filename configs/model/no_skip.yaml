@@ -32,6 +32,7 @@ transport:
   kernel_dim: 3              # correlated channels (CLIPort: 3; one key map serves every 6-DoF step, more helps there)
   correlation: fft           # fft | unfold | conv (CLIPort's F.conv2d; slow backward)
   query_rotation: input      # input (exact, CLIPort) | features (APPROXIMATION: rotate query features)
+  query_microbatch: null     # training: the query network on at most this many crops at a time, recomputed in backward (exact; less memory, slower)
 heads:
   pick_yaw: true             # keypoint-0 yaw bins from the attention map (a parallel gripper needs it)
   z: true                    # 6-DoF only: height regression (offset from the heightmap)
