@@ -1,7 +1,7 @@
 """Speed and memory of the model at CLIPort's full size, against CLIPort-style transports.
 
     .venv/bin/python benchmarks/bench_model.py [--out benchmarks/results/model.json] [--batch 1 8]
-        [--variants loop conv unfold fft fft_bf16 fft_bf16_grads features features_bf16] [--steps 1] [--threads N]
+        [--variants loop conv unfold fft fft_bf16 ... features_bf16_int8] [--steps 1] [--threads N]
 
 Full size: configs/model/cliport.yaml (two streams, CLIP RN50 with random frozen weights, ResNet
 widths 64..1024) on configs/mode/planar.yaml (320 x 160 cells of 3.125 mm, 36 rotations, crop 64).
@@ -14,6 +14,9 @@ Each variant runs in its own subprocess so its peak resident memory is its own:
 * ``unfold`` / ``fft``: batched, correlation by unfolded-window matmul / FFT (``fft`` is the default);
 * ``*_bf16``: ``precision: bf16`` (bfloat16 autocast of the conv streams);
 * ``fft_bf16_grads``: ``fft_bf16`` with ``optim.step_in_backward: false`` (the memory gradients take);
+* ``*_int8``: ``optim.moments: int8``, the named approximation of AdamW (8-bit block-wise moments);
+* ``*_mb12``: ``transport.query_microbatch: 12`` (exact: the query network's activations
+  recomputed in backward, 12 crops at a time);
 * ``features*``: ``query_rotation: features``, the named approximation (query network once, its
   features rotated). The cost of each approximation (``features``, ``bf16``) is measured against
   the exact fp32 model with the same weights: relative error of the transport volume and the rank
@@ -26,11 +29,12 @@ text), attention (fwd + bwd) and transport (fwd + bwd), per sample; the optimise
 (``cliport6d.train.make_optimizer`` on configs/train.yaml: AdamW stepped inside backward, so its time
 is in the backward columns; ``fft_bf16_grads`` keeps the gradients for a separate step).
 Inference = ``model.act`` at batch 1, the model in eval mode as a policy holds it.
-FLOPs per sample: ``torch.utils.flop_counter`` over the (untimed) warm-up step; with the machine's
+FLOPs per sample: ``torch.utils.flop_counter`` over an untimed step after the warm-up; with the machine's
 matmul peak (fp32 and bf16, same threads) they give the floor no implementation of that
-computation can beat here. Peak memory is the process's maximum resident set (``getrusage``, model
+computation can beat here. Peak memory is the process's maximum resident set (``VmHWM``, model
 build included), read after inference (inference peak) and after each batch size's training steps
-(training peak at that batch; batch sizes run in ascending order). Prints one markdown
+(training peak at that batch; batch sizes run in ascending order): the warm-up and timed steps
+count, the FLOP-counting step does not (its dispatch mode runs the int8 update eagerly). Prints one markdown
 table and writes all figures as JSON.
 """
 
@@ -64,6 +68,11 @@ VARIANTS = {
     # fft_bf16 with the optimiser holding every gradient until its step (the training default
     # steps each parameter inside backward; same update)
     "fft_bf16_grads": {"precision": "bf16", "optim.step_in_backward": False},
+    # APPROXIMATION of AdamW: 8-bit block-wise moments
+    "fft_bf16_int8": {"precision": "bf16", "optim.moments": "int8"},
+    # ... with the query network in activation-checkpointed micro-batches of 12 crops (exact)
+    "fft_bf16_int8_mb12": {"precision": "bf16", "optim.moments": "int8", "transport__query_microbatch": 12},
+    "features_bf16_int8": {"transport__query_rotation": "features", "precision": "bf16", "optim.moments": "int8"},
 }
 # The CLIPort-style transports take minutes per sample and unfold's window matrix grows by 2.5 GB
 # per sample: they run at batch 1 only (the table shows "-" for larger batches).
@@ -100,7 +109,22 @@ def with_changes(cfg: dict, changes: dict) -> dict:
 
 
 def peak_rss_gb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+    """The process's peak resident set since start or since :func:`reset_peak_rss`."""
+    try:
+        with open("/proc/self/status") as f:
+            return next(int(line.split()[1]) for line in f if line.startswith("VmHWM:")) / 2**20  # kB
+    except (OSError, StopIteration):
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # KiB on Linux
+
+
+def reset_peak_rss() -> None:
+    """Restart the peak at the current resident set (Linux ``clear_refs``; elsewhere a no-op, so
+    the peak stays the lifetime maximum, which only overstates)."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+    except OSError:
+        pass
 
 
 def synthetic_batch(model, b: int, seed: int = 0) -> dict:
@@ -210,7 +234,8 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
 
     model_cfg, mode_cfg, optim_cfg = load_configs()
     changes = dict(VARIANTS[variant])
-    optim_cfg["step_in_backward"] = changes.pop("optim.step_in_backward", optim_cfg["step_in_backward"])
+    for key in [k for k in changes if k.startswith("optim.")]:
+        optim_cfg[key[len("optim."):]] = changes.pop(key)
     model = build_model(with_changes(model_cfg, changes), mode_cfg)
     result = {"variant": variant, "params_M": sum(p.numel() for p in model.parameters()) / 1e6,
               "trainable_M": sum(p.numel() for p in model.trainable_parameters()) / 1e6, "train": {}}
@@ -232,14 +257,20 @@ def worker(variant: str, batch_sizes: list[int], steps: int) -> dict:
         if b > 1 and variant in BATCH_1_ONLY:
             continue
         batch = synthetic_batch(model, b)
-        # The warm-up step, whose time is discarded, also counts the step's floating-point operations.
+        # Untimed: a warm-up step (the first allocates the optimiser state and compiles what it
+        # compiles), whose peak counts; then one under the FLOP counter, whose peak does not (a
+        # dispatch mode sends the int8 update down its eager path, with full-size temporaries).
+        timed_step(model, batch, opt, loop=variant == "loop")
+        first_peak = peak_rss_gb()
         flops = FlopCounterMode(display=False)
         with flops:
             timed_step(model, batch, opt, loop=variant == "loop")
         result.setdefault("gflop_per_sample", {})[str(b)] = flops.get_total_flops() / 1e9 / b
+        reset_peak_rss()
         runs = [timed_step(model, batch, opt, loop=variant == "loop") for _ in range(steps)]
         result["train"][str(b)] = {k: min(r[k] for r in runs) / b for k in runs[0]}  # per sample, best of steps
-        result.setdefault("train_peak_gb", {})[str(b)] = peak_rss_gb()  # batch sizes ascend: this one's peak
+        # batch sizes ascend: this one's peak (model build and inference included, FLOP step not)
+        result.setdefault("train_peak_gb", {})[str(b)] = max(first_peak, peak_rss_gb())
     del model, opt
     if variant in ("fft_bf16", "features"):  # each approximation alone, against exact fp32
         result["approximation"] = approximation_cost(model_cfg, mode_cfg, changes)

@@ -23,6 +23,7 @@ import weakref
 from typing import Iterable
 
 import torch
+from torch.utils._python_dispatch import _get_current_dispatch_mode
 
 BLOCK = 256  # elements per quantisation block (one fp32 scale each: 1.6% of the 8-bit state)
 # Tensors smaller than this keep fp32 moments (biases, norms, heads: 0.1 M of the 277 M
@@ -137,6 +138,9 @@ class InBackwardAdamW(torch.optim.AdamW):
             raise RuntimeError("InBackwardAdamW: a parameter got a second gradient before step(); it updates "
                                "inside each backward, so one backward per step (optim.step_in_backward=false "
                                "accumulates several)")
+        if p.grad is None:
+            raise RuntimeError("InBackwardAdamW: a parameter's gradient was gone when its hook ran: another "
+                               "in-backward optimiser holds it too (call remove_hooks() on the one to retire)")
         self._stepped.add(p)
         self._update(p)
         p.grad = None
@@ -235,9 +239,18 @@ class InBackwardAdamW8bit(InBackwardAdamW):
         with torch.no_grad():
             pb = _blocks(p.detach())
             grad = p.grad if p.grad.stride() == p.stride() else torch.empty_like(p).copy_(p.grad)
-            _int8_kernel()(pb, _blocks(grad), st["exp_avg_q"], st["exp_avg_scale"], st["exp_avg_sq_q"], st["exp_avg_sq_scale"],
-                           lr, float(group["weight_decay"]), float(beta1), float(beta2), float(group["eps"]),
-                           1 - beta1**k, 1 - beta2**k)
+            args = (pb, _blocks(grad), st["exp_avg_q"], st["exp_avg_scale"], st["exp_avg_sq_q"], st["exp_avg_sq_scale"],
+                    lr, float(group["weight_decay"]), float(beta1), float(beta2), float(group["eps"]),
+                    1 - beta1**k, 1 - beta2**k)
+            if _get_current_dispatch_mode() is not None:  # FLOP counters, debug modes: torch.compile refuses them
+                _adamw_int8_(*args)
+            else:
+                try:
+                    _int8_kernel()(*args)
+                except Exception as e:
+                    raise RuntimeError(f"optim.moments=int8: compiling or running the fused 8-bit AdamW update failed "
+                                       f"({type(e).__name__}). torch.compile's CPU backend needs a C++ compiler (g++ on "
+                                       f"Debian: scripts/setup.sh installs it); optim.moments=fp32 needs none") from e
             if not _viewable(p):
                 p.copy_(_unblock(pb, p))
 

@@ -6,7 +6,10 @@ keep the suite fast; the full CLIPort size is exercised by benchmarks/bench_mode
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import gc
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +21,7 @@ from cliport6d.models import (
     CheckpointError, InputShapeError, ModelConfigError, WeightsUnavailableError, build_model, load_checkpoint,
     save_checkpoint,
 )
+from cliport6d.models import blocks
 from cliport6d.models.blocks import Conv2d
 from cliport6d.models.transport import CORRELATIONS, correlate, rotated_crops, rotation_angles
 
@@ -271,6 +275,58 @@ def test_correlation_methods_give_the_same_model_loss(planar_model):
     assert losses["unfold"] == pytest.approx(losses["fft"], rel=1e-4) and losses["conv"] == pytest.approx(losses["fft"], rel=1e-4)
 
 
+@pytest.mark.parametrize("rotation, precision", [("input", "fp32"), ("features", "fp32"), ("input", "bf16")])
+def test_query_microbatches_give_the_same_loss_and_gradients(base_cfg, rotation, precision):
+    """Activation-checkpointed micro-batches of the query network are exact (memory, not maths);
+    in bf16 they meet the weight re-casting of backward (smaller matmuls round differently)."""
+    tol = {"fp32": dict(rtol=1e-4, atol=1e-7), "bf16": dict(rtol=2e-2, atol=1e-4)}[precision]
+    grads = []
+    for microbatch in (None, 3):  # 2 samples x 8 rotations -> micro-batches of 3, 3, 3, 3, 3, 1
+        cfg = copy.deepcopy(base_cfg)
+        cfg["precision"] = precision
+        cfg["transport"].update(query_rotation=rotation, query_microbatch=microbatch)
+        model = build_model(cfg, SIXDOF)
+        total, _ = model.loss(make_batch(model, 2, 3))
+        total.backward()
+        grads.append((float(total), {n: p.grad for n, p in model.named_parameters() if p.grad is not None}))
+    (loss_a, ga), (loss_b, gb) = grads
+    assert loss_b == pytest.approx(loss_a, rel=tol["rtol"] / 100)
+    assert ga.keys() == gb.keys() and any("query_net" in n for n in ga)
+    assert all(torch.allclose(ga[n], gb[n], **tol) for n in ga)
+
+
+def test_bf16_training_recasts_weights_in_backward_instead_of_keeping_copies(base_cfg, monkeypatch):
+    """The same gradients bit for bit, and no bf16 weight copy outlives the forward pass."""
+    cfg = copy.deepcopy(base_cfg)
+    cfg["precision"] = "bf16"
+    copies = []
+    cast = Conv2d.autocast_weight
+
+    def recording(self, x):
+        w = cast(self, x)
+        if w is not self.weight and torch.is_grad_enabled():
+            copies.append(weakref.ref(w))
+        return w
+
+    monkeypatch.setattr(Conv2d, "autocast_weight", recording)
+    grads = []
+    for recast in (True, False):
+        if not recast:
+            monkeypatch.setattr(blocks, "_RECAST", [])  # the context registers nothing: copies are saved
+            monkeypatch.setattr(blocks, "recast_saved_weights", lambda: contextlib.nullcontext())
+            monkeypatch.setattr("cliport6d.models.cliport.recast_saved_weights", lambda: contextlib.nullcontext())
+        model = build_model(cfg, SIXDOF)
+        copies.clear()
+        total, _ = model.loss(make_batch(model, 2, 3))
+        gc.collect()
+        alive = sum(r() is not None for r in copies)
+        assert copies and (alive == 0 if recast else alive > 0.9 * len(copies))
+        total.backward()
+        grads.append({n: p.grad for n, p in model.named_parameters() if p.grad is not None})
+    assert grads[0].keys() == grads[1].keys()
+    assert all(torch.equal(grads[0][n], grads[1][n]) for n in grads[0])
+
+
 def test_feature_rotation_approximation_and_bf16_run(base_cfg):
     cfg = copy.deepcopy(base_cfg)
     cfg["transport"]["query_rotation"] = "features"
@@ -393,8 +449,10 @@ def test_wrong_inputs_give_clear_errors(planar_model):
 def test_config_errors(base_cfg):
     with pytest.raises(ModelConfigError, match=r"model config has unknown keys \['crop'\]"):
         build_model(dict(base_cfg, crop=3), PLANAR)
+    with pytest.raises(ModelConfigError, match=r"query_microbatch \(or null\) must be a positive integer; got 0"):
+        build_model(dict(base_cfg, transport={**base_cfg["transport"], "query_microbatch": 0}), PLANAR)
     with pytest.raises(ModelConfigError, match=r"model.transport is missing \['correlation'\]"):
-        build_model(dict(base_cfg, transport={"kernel_dim": 3, "query_rotation": "input"}), PLANAR)
+        build_model(dict(base_cfg, transport={"kernel_dim": 3, "query_rotation": "input", "query_microbatch": None}), PLANAR)
     with pytest.raises(ModelConfigError, match="model.n_rotations = 36 disagrees with mode.n_rotations = 8"):
         build_model(dict(base_cfg, n_rotations=36), PLANAR)
     with pytest.raises(ModelConfigError, match="planar mode emits exactly 2 keypoints"):

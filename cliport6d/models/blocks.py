@@ -6,6 +6,10 @@ normalisation is chosen by name so a config can switch it for every block at onc
 
 from __future__ import annotations
 
+import contextlib
+import weakref
+from typing import Iterator
+
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
@@ -60,6 +64,47 @@ def conv2d_as_matmul(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor |
     return out.view(n, ho, wo, o).permute(0, 3, 1, 2)
 
 
+# Registries of the active recast_saved_weights() contexts: data pointer of an autocast weight copy
+# -> (a weak reference to that copy, its fp32 parameter).
+_RECAST: list[dict[int, tuple[weakref.ref, nn.Parameter]]] = []
+
+
+@contextlib.contextmanager
+def recast_saved_weights() -> Iterator[None]:
+    """Training forward passes inside keep no autocast copy of a :class:`Conv2d` weight for backward.
+
+    Autograd saves the bf16 copy each convolution used, so a bf16 step holds a half-size duplicate
+    of every weight until that layer's backward (~0.2 GB per CLIPort network at full size). Here a
+    saved copy is replaced by a note of its parameter, and backward casts the fp32 weight again:
+    the same bits, because a parameter changes only after its own gradient exists (the
+    in-backward optimiser steps it then) and a layer's backward runs before that.
+    """
+    casts: dict[int, tuple[weakref.ref, nn.Parameter]] = {}
+
+    def pack(t: torch.Tensor):
+        hit = casts.get(t.untyped_storage().data_ptr())
+        # the copy still alive means the pointer is still its storage (not a later tensor's)
+        if hit is None or hit[0]() is None:
+            return t
+        return hit[1], hit[1]._version, t.dtype, t.size(), t.stride(), t.storage_offset()
+
+    def unpack(packed):
+        if isinstance(packed, torch.Tensor):
+            return packed
+        param, version, dtype, size, stride, offset = packed
+        if param._version != version:  # what autograd itself would refuse for a saved tensor
+            raise RuntimeError(f"a weight of shape {tuple(param.shape)} was modified in place between the forward "
+                               f"pass and its backward; its bf16 copy cannot be recast")
+        return param.detach().to(dtype).as_strided(size, stride, offset)
+
+    _RECAST.append(casts)
+    try:
+        with torch.autograd.graph.saved_tensors_hooks(pack, unpack):
+            yield
+    finally:
+        _RECAST.pop()
+
+
 class Conv2d(nn.Conv2d):
     """``nn.Conv2d`` that runs weight-heavy convolutions as a matmul (:func:`conv2d_as_matmul`).
 
@@ -91,7 +136,10 @@ class Conv2d(nn.Conv2d):
         dtype = torch.get_autocast_dtype(x.device.type)
         if torch.is_grad_enabled() or torch.compiler.is_compiling():
             # compiled graphs fold the cast themselves (inductor freezing); the cache would break the graph
-            return self.weight.to(dtype)
+            weight = self.weight.to(dtype)
+            if _RECAST and weight is not self.weight and not torch.compiler.is_compiling():
+                _RECAST[-1][weight.untyped_storage().data_ptr()] = (weakref.ref(weight), self.weight)
+            return weight
         key = (dtype, self.weight.data_ptr(), self.weight._version)
         if self._cast is None or self._cast[0] != key:
             self._cast = (key, self.weight.detach().to(dtype))

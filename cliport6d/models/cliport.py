@@ -31,6 +31,7 @@ import torch.nn as nn
 from cliport6d.geometry import HeightmapSpec, Pose, bin_to_yaw
 from cliport6d.models import config as config_mod
 from cliport6d.models.attention import Attention
+from cliport6d.models.blocks import recast_saved_weights
 from cliport6d.models.config import Settings
 from cliport6d.models.decoder import KeypointDecoder, Scene, Step
 from cliport6d.models.encoders import OpenClipCache, SentenceEncoder, build_language, build_visual
@@ -162,8 +163,14 @@ class CLIPort6D(nn.Module):
             module.eval()  # frozen towers keep their BatchNorm statistics
         return self
 
-    def _autocast(self) -> contextlib.AbstractContextManager:
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.settings.model["precision"] == "bf16")
+    @contextlib.contextmanager
+    def _autocast(self) -> Iterator[None]:
+        """bf16 autocast where ``precision: bf16``; when it trains, backward re-casts the weights
+        rather than keeping their bf16 copies (:func:`recast_saved_weights`)."""
+        bf16 = self.settings.model["precision"] == "bf16"
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16), \
+                (recast_saved_weights() if bf16 and torch.is_grad_enabled() else contextlib.nullcontext()):
+            yield
 
     # -- inputs --------------------------------------------------------------------------------
     def _clip(self, rgb: torch.Tensor) -> ClipFeatures | None:

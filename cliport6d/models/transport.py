@@ -187,8 +187,9 @@ class Transport(nn.Module):
         for i in range(0, rgbd.shape[0], mb):
             part = slice(i, i + mb)
             c = None if clip is None else (clip[0][part], [s[part] for s in clip[1]])
+            # the micro-batch's recomputed tensors are its own business: no outer saved-tensor hooks
             outs.append(torch.utils.checkpoint.checkpoint(self.query_net, rgbd[part], c, None if lang is None else lang[part],
-                                                          use_reentrant=False))
+                                                          use_reentrant=False, respect_saved_tensors_hooks=False))
         return torch.cat(outs)
 
     def forward(self, key: torch.Tensor, queries: torch.Tensor, index: torch.Tensor,
