@@ -124,14 +124,27 @@ class InBackwardAdamW(torch.optim.AdamW):
         super().add_param_group(param_group)
 
     def load_state_dict(self, state_dict: dict) -> None:
-        super().load_state_dict(state_dict)
+        # 8-bit codes bypass AdamW's loader, which would cast them to the parameter's dtype (a
+        # transient fp32 copy four times their size)
+        codes = {i: {k: st[k] for k in _INT8_KEYS if k in st} for i, st in state_dict["state"].items()}
+        plain = {i: {k: v for k, v in st.items() if k not in _INT8_KEYS} for i, st in state_dict["state"].items()}
+        torch.optim.AdamW.load_state_dict(self, {**state_dict, "state": plain})
         for group in self.param_groups:  # an older checkpoint's groups may say fused=None
             group["fused"], group["foreach"] = True, None
-        for p, st in self.state.items():  # a run that used 8-bit moments continues in fp32
-            if "exp_avg_q" in st:
-                st["exp_avg"], st["exp_avg_sq"] = _decode(p, st)
-                for k in _INT8_KEYS:
-                    del st[k]
+        saved = [i for g in state_dict["param_groups"] for i in g["params"]]
+        params = [p for g in self.param_groups for p in g["params"]]
+        for i, p in zip(saved, params):
+            if codes.get(i):
+                self._adopt_codes(p, {k: v.to(p.device) for k, v in codes[i].items()})
+            elif "exp_avg" in self.state.get(p, {}):
+                self._adopt_fp32(p)
+
+    def _adopt_codes(self, p: torch.nn.Parameter, codes: dict) -> None:
+        """A run that used 8-bit moments continues in fp32: decode them."""
+        self.state[p]["exp_avg"], self.state[p]["exp_avg_sq"] = _decode(p, codes)
+
+    def _adopt_fp32(self, p: torch.nn.Parameter) -> None:
+        pass
 
     def _step_one(self, p: torch.nn.Parameter) -> None:
         if p in self._stepped:
@@ -254,15 +267,12 @@ class InBackwardAdamW8bit(InBackwardAdamW):
             if not _viewable(p):
                 p.copy_(_unblock(pb, p))
 
-    def load_state_dict(self, state_dict: dict) -> None:
-        torch.optim.AdamW.load_state_dict(self, state_dict)
-        for group in self.param_groups:
-            group["fused"], group["foreach"] = True, None
-        for p, st in self.state.items():
-            if "exp_avg_q" in st:  # load_state_dict casts every state tensor to the parameter's dtype
-                st["exp_avg_q"] = st["exp_avg_q"].to(torch.int8)
-                st["exp_avg_sq_q"] = st["exp_avg_sq_q"].to(torch.uint8)
-            elif "exp_avg" in st and p.numel() >= MIN_INT8_NUMEL:  # an fp32 AdamW run continues in 8 bits
-                m, v = st.pop("exp_avg"), st.pop("exp_avg_sq")
-                st["exp_avg_q"], st["exp_avg_scale"] = quantize_signed(_blocks(m))
-                st["exp_avg_sq_q"], st["exp_avg_sq_scale"] = quantize_unsigned(_blocks(v))
+    def _adopt_codes(self, p: torch.nn.Parameter, codes: dict) -> None:
+        self.state[p].update(codes)
+
+    def _adopt_fp32(self, p: torch.nn.Parameter) -> None:
+        """An fp32 AdamW run continues in 8 bits: encode its moments."""
+        if p.numel() >= MIN_INT8_NUMEL:
+            st = self.state[p]
+            st["exp_avg_q"], st["exp_avg_scale"] = quantize_signed(_blocks(st.pop("exp_avg")))
+            st["exp_avg_sq_q"], st["exp_avg_sq_scale"] = quantize_unsigned(_blocks(st.pop("exp_avg_sq")))
