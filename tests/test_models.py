@@ -288,7 +288,7 @@ def test_query_microbatches_give_the_same_loss_and_gradients(base_cfg, rotation,
         model = build_model(cfg, SIXDOF)
         total, _ = model.loss(make_batch(model, 2, 3))
         total.backward()
-        grads.append((float(total), {n: p.grad for n, p in model.named_parameters() if p.grad is not None}))
+        grads.append((float(total.detach()), {n: p.grad for n, p in model.named_parameters() if p.grad is not None}))
     (loss_a, ga), (loss_b, gb) = grads
     assert loss_b == pytest.approx(loss_a, rel=tol["rtol"] / 100)
     assert ga.keys() == gb.keys() and any("query_net" in n for n in ga)
