@@ -61,18 +61,19 @@ def make_optimizer(params: list[torch.nn.Parameter], cfg: DictConfig, world: int
     choice = str(cfg.optim.step_in_backward).lower()
     if choice not in ("auto", "true", "false"):
         raise ValueError(f"optim.step_in_backward must be auto, true or false; got {choice!r}")
-    moments = str(cfg.optim.get("moments", "fp32"))
+    moments = str(cfg.optim.moments)
     if moments not in MOMENTS:
         raise ValueError(f"optim.moments must be one of {MOMENTS}; got {moments!r}")
-    blockers = [why for why, on in (("optim.grad_clip is set", bool(cfg.optim.grad_clip)),
-                                    (f"DDP all-reduces gradients ({world} processes)", world > 1)) if on]
-    if blockers and (choice == "true" or moments == "int8"):
-        what = "optim.moments=int8 is implemented in the in-backward optimiser only" if moments == "int8" else \
-            "optim.step_in_backward=true updates each parameter during backward"
-        raise ValueError(f"{what}, but {' and '.join(blockers)}; "
-                         f"set {'optim.moments=fp32' if moments == 'int8' else 'optim.step_in_backward=auto or false'}")
+    blockers = " and ".join(why for why, on in (("optim.grad_clip is set", bool(cfg.optim.grad_clip)),
+                                                (f"DDP all-reduces gradients ({world} processes)", world > 1)) if on)
+    int8_only = "optim.moments=int8 is implemented in the in-backward optimiser only"
+    if moments == "int8" and blockers:
+        raise ValueError(f"{int8_only}, but {blockers}; set optim.moments=fp32")
     if moments == "int8" and choice == "false":
-        raise ValueError("optim.moments=int8 is implemented in the in-backward optimiser only; set optim.step_in_backward=auto")
+        raise ValueError(f"{int8_only}; set optim.step_in_backward=auto")
+    if choice == "true" and blockers:
+        raise ValueError(f"optim.step_in_backward=true updates each parameter during backward, but "
+                         f"{blockers}; set optim.step_in_backward=auto or false")
     lr, wd = float(cfg.optim.lr), float(cfg.optim.weight_decay)
     if moments == "int8":
         return InBackwardAdamW8bit(params, lr=lr, weight_decay=wd)
