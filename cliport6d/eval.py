@@ -64,6 +64,21 @@ def best_checkpoint(run_dir: Path, tasks: list[str]) -> Path:
     return _existing(checkpoint_dir(run_dir) / best)
 
 
+def episode_seeds(task: str, split: str, n: int, demo_dir: str | None = None) -> list[int]:
+    """The first ``n`` seeds of ``split``; with ``demo_dir``, the seeds of the first ``n``
+    demonstrations in ``demo_dir/<task>-<split>/`` instead (demo generation skips seeds the oracle
+    failed, so a fit check on training episodes must read which seeds were kept)."""
+    if demo_dir is None:
+        return [episode_seed(split, i) for i in range(n)]
+    from cliport6d.data.episodes import list_episodes
+
+    files = list_episodes(demo_dir, task, split)[:n]
+    if len(files) < n:
+        raise FileNotFoundError(f"{Path(demo_dir) / f'{task}-{split}'}: {len(files)} demonstrations, n_episodes={n} "
+                                f"requested; lower n_episodes or make them with scripts/demos.py")
+    return [int(f.stem) for f in files]
+
+
 def _result_name(task: str, split: str, agent: str, n_demos: int | None, ckpt: str) -> str:
     tag = f"n{n_demos}" if n_demos is not None else "n-"
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{task}-{split}-{agent}-{tag}-{ckpt}") + ".json"
@@ -106,8 +121,8 @@ def evaluate(cfg: DictConfig) -> list[Path]:
             n_demos = ck.extra.get("n_demos") if ck is not None else None
             viz_dir = out_dir / "viz" / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name).removesuffix(".json")
             episodes = []
-            for i in tqdm(range(int(cfg.n_episodes)), desc=f"{task} {cfg.split} {cfg.agent} {ck_name}"):
-                seed = episode_seed(cfg.split, i)
+            seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
+            for i, seed in enumerate(tqdm(seeds, desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")):
                 record = _Recorder(policy, viz_dir / f"episode{i:03d}", spec, cfg) if (cfg.save_viz or cfg.save_video) and i < int(cfg.viz_episodes) else None
                 res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and cfg.save_video)
                 if record is not None:

@@ -139,11 +139,13 @@ def train(cfg: DictConfig) -> Path:
 
     torch.manual_seed(int(cfg.seed))
     start = 0
+    elapsed0 = 0.0  # training seconds before this process (resume), for curves against wall-clock
     last = ckdir / "last.pt"
     if cfg.resume and last.exists():
         ck = load_checkpoint(last, cfg.model, mode, map_location=device)
         model = ck.model
         start = int(ck.extra["step"])
+        elapsed0 = float(ck.extra.get("elapsed_s", 0.0))
     else:
         if cfg.resume:
             print(f"resume=true but {last} does not exist: starting from step 0")
@@ -167,9 +169,13 @@ def train(cfg: DictConfig) -> Path:
 
         writer = SummaryWriter(str(run / "tb"))
     metrics_path = run / "metrics.jsonl"
+    t_start = time.perf_counter()
+
+    def elapsed() -> float:
+        return elapsed0 + time.perf_counter() - t_start
 
     def save(step: int, val_losses: dict | None) -> None:
-        extra = {"step": step, "scheduler": sched.state_dict(), "val": val_losses,
+        extra = {"step": step, "elapsed_s": elapsed(), "scheduler": sched.state_dict(), "val": val_losses,
                  "tasks": tasks, "n_demos": int(cfg.n_demos), "config": OmegaConf.to_container(cfg, resolve=True)}
         # Evaluation reads only weights; AdamW's two moments would triple every step file, so only
         # last.pt (what resume=true reads) carries the optimiser.
@@ -181,7 +187,7 @@ def train(cfg: DictConfig) -> Path:
     # that each fit a time limit; resume=true continues it on the same schedule.
     end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
     bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
-    t_last = t_start = time.perf_counter()
+    t_last = time.perf_counter()
     for step in bar:
         rng = np.random.default_rng([int(cfg.seed), step, rank])
         torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
@@ -200,7 +206,8 @@ def train(cfg: DictConfig) -> Path:
             now = time.perf_counter()
             rate = int(cfg.log_every) / max(now - t_last, 1e-9)
             t_last = now
-            logs = {"step": done, "loss": float(total.detach()), "lr": sched.get_last_lr()[0], "steps_per_s": rate,
+            logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
+                    "steps_per_s": rate,
                     **{f"loss/{k}": float(v) for k, v in parts.items()}}
             for k, v in logs.items():
                 if k != "step":
@@ -213,8 +220,8 @@ def train(cfg: DictConfig) -> Path:
             model.train()
             for k, v in val_losses.items():
                 writer.add_scalar(f"val/{k}", v, done)
-            _append_jsonl(metrics_path, {"step": done, **{f"val/{k}": v for k, v in val_losses.items()}})
-        out_of_time = cfg.time_limit_min is not None and time.perf_counter() - t_start > 60 * float(cfg.time_limit_min)
+            _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
+        out_of_time = cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min)
         if done % int(cfg.save_every) == 0 or done == end or out_of_time:
             save(done, val_losses)
         if out_of_time:

@@ -9,6 +9,7 @@ split: test
 agent: model          # model | random | oracle | oracle_labels (the oracle rounded to the mode's labels)
 checkpoint: best      # best (highest val score) | all | last | /path/to/checkpoint.pt
 n_episodes: 100
+demo_seeds: null      # DATA_DIR: evaluate on the seeds of the demos there (split=train: the fit check)
 run_dir: runs/${agent}
 seed: 0               # the random agent's seed
 threads: null

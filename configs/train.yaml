@@ -3,6 +3,7 @@ defaults:
   - mode: planar
   - model: cliport
   - _self_
+  - recipe: cliport    # batch size and learning-rate schedule: cliport | cpu (configs/recipe/)
 
 task: put-blocks-in-bowls-seen-colors
 n_demos: 10
@@ -10,7 +11,6 @@ n_val_demos: 5        # val-split episodes for the validation loss
 data_dir: data
 run_dir: runs/${model.name}-n${n_demos}
 steps: 1000
-batch_size: 1
 augment: true         # SE(2) rotation + translation of maps and labels (CLIPort)
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
@@ -22,10 +22,7 @@ save_every: 100
 device: auto          # auto | cpu | cuda
 threads: null         # torch CPU threads (null: torch's default)
 optim:
-  lr: 1.0e-4          # CLIPort's learning rate
   weight_decay: 0.0
-  schedule: constant  # constant | cosine
-  warmup_steps: 0
   grad_clip: null
   # auto | true | false: update each parameter inside backward and free its gradient (the same
   # AdamW update, 1.1 GB less at full size); auto does so unless grad_clip or DDP needs all gradients

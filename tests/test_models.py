@@ -419,6 +419,22 @@ def test_checkpoint_errors_name_the_file(tmp_path, planar_model, base_cfg):
         load_checkpoint(tmp_path / "reseeded.pt")
 
 
+def test_frozen_fingerprint_survives_another_thread_count(tmp_path, planar_model):
+    """A float64 sum's last bits depend on the thread count; a run trained on 2 threads must
+    load on 1, while a really changed frozen weight must still be refused."""
+    path = save_checkpoint(tmp_path / "m.pt", planar_model)
+    payload = torch.load(path, weights_only=False)
+    fp = payload["frozen_fingerprint"]["visual"]
+    name = next(iter(fp))
+    payload["frozen_fingerprint"]["visual"][name] = tuple(v * (1 + 1e-13) + 1e-300 for v in fp[name])
+    torch.save(payload, tmp_path / "rounded.pt")
+    load_checkpoint(tmp_path / "rounded.pt")
+    payload["frozen_fingerprint"]["visual"][name] = tuple(v * (1 + 1e-6) + 1e-3 for v in fp[name])
+    torch.save(payload, tmp_path / "changed.pt")
+    with pytest.raises(CheckpointError, match="changed.pt.*frozen 'visual'"):
+        load_checkpoint(tmp_path / "changed.pt")
+
+
 # ------------------------------------------------------------------------------------------------
 # Input errors
 # ------------------------------------------------------------------------------------------------
@@ -694,3 +710,24 @@ def test_overfit_sixdof(base_cfg):
     first, last = _overfit(model, batch, steps=120)
     assert last < 0.02 * first
     _assert_predictions_match(model, batch, z_tol=0.01)
+
+
+def test_z_loss_is_in_pixels():
+    """The z term is Huber in pixels: quadratic within one, slope 1 per pixel beyond, whatever the
+    z range (as a fraction of a 0.6 m range, a 10 cm error once cost 0.17 and z went untrained)."""
+    from cliport6d.models.decoder import TeacherForced
+    from cliport6d.models.losses import keypoint_losses
+
+    pixel = 0.005
+    label = torch.tensor([0.10, 0.20])
+    labels = {"kp_z": label[None], "kp_yaw_bin": torch.zeros(1, 2, dtype=torch.long)}
+
+    def z_loss(pred: list[float]) -> float:
+        out = TeacherForced(torch.zeros(1, 4), torch.zeros(1, dtype=torch.long), None, torch.zeros(0, 4),
+                            torch.zeros(0, dtype=torch.long), torch.tensor([[0, 0], [0, 1]]),
+                            {"z": torch.tensor(pred)})
+        return float(keypoint_losses(out, labels, {"attention": 1.0, "transport": 1.0, "z": 1.0}, pixel)[1]["z"])
+
+    assert z_loss([0.10, 0.20]) == 0.0
+    assert z_loss([0.10 + pixel / 2, 0.20 - pixel / 2]) == pytest.approx(0.125, rel=1e-5)  # 0.5 * 0.5^2
+    assert z_loss([0.20, 0.30]) == pytest.approx(20 - 0.5, rel=1e-5)  # 10 cm = 20 pixels: linear, slope 1

@@ -37,6 +37,13 @@ def _fingerprint(module: torch.nn.Module) -> dict[str, tuple[float, float]]:
     return {k: (float(v.double().sum()), float(v.double().square().sum())) for k, v in module.state_dict().items()}
 
 
+def _same_fingerprint(a: Mapping[str, tuple[float, float]], b: Mapping[str, tuple[float, float]]) -> bool:
+    """Equal up to summation order: a float64 sum over millions of elements differs in its last
+    bits between thread counts (a run trained on 2 threads, evaluated on 1), a changed weight by far more."""
+    return a.keys() == b.keys() and all(
+        abs(x - y) <= 1e-9 * max(1.0, abs(x), abs(y)) for k in a for x, y in zip(a[k], b[k]))
+
+
 def save_checkpoint(path: str | os.PathLike, model: CLIPort6D, extra: Mapping[str, Any] | None = None,
                     include_frozen: bool = False) -> Path:
     """Write ``model`` (+ ``extra``, e.g. step or optimiser state) to ``path`` atomically."""
@@ -104,7 +111,7 @@ def load_checkpoint(path: str | os.PathLike, model_cfg: Any = None, mode_cfg: An
     frozen = model.frozen_modules()
     if not payload["includes_frozen"]:
         for name, fp in payload["frozen_fingerprint"].items():
-            if name not in frozen or _fingerprint(frozen[name]) != fp:
+            if name not in frozen or not _same_fingerprint(_fingerprint(frozen[name]), fp):
                 raise CheckpointError(
                     f"checkpoint {path}: the frozen {name!r} weights rebuilt from its config differ from those it was "
                     f"trained with (changed weights file or library version); re-save with include_frozen=True"

@@ -103,9 +103,10 @@ class CLIPort6D(nn.Module):
         self.language: SentenceEncoder | None = None
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
+            clip_cache = OpenClipCache()
             if SEMANTIC in streams:
-                clip_cache = OpenClipCache()
                 self.visual = build_visual(cfg["semantic"], clip_cache)
+            if "language" in cfg:  # into the semantic stream, or the spatial decoder without one
                 text = build_language(cfg["language"], clip_cache)
                 self.language = None if text is None else SentenceEncoder(text, bool(cfg["language"]["freeze"]))
         self.visual_frozen = SEMANTIC in streams and bool(cfg["semantic"]["freeze"])
@@ -283,7 +284,7 @@ class CLIPort6D(nn.Module):
         labels = self._labels(batch, scene.rgbd.shape[0])
         with self._autocast():
             out = self.decoder.teacher_forced(scene, labels["kp_rc"], labels["kp_yaw_bin"], labels["n_keypoints"])
-        return keypoint_losses(out, labels, self.settings.model["loss_weights"], self.spec.pixel_size, self.spec.z_range)
+        return keypoint_losses(out, labels, self.settings.model["loss_weights"], self.spec.pixel_size)
 
     # -- inference -----------------------------------------------------------------------------
     @torch.no_grad()

@@ -154,8 +154,11 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     if SEMANTIC in streams:
         _choice(m["semantic"]["backbone"], VISUAL_BACKBONES, "model.semantic.backbone")
         _choice(m["language"]["encoder"], LANGUAGE_ENCODERS, "model.language.encoder")
-    elif "language" in m and m["language"]["encoder"] != "none":
-        raise ModelConfigError("model.language.encoder must be 'none' without the semantic stream (language enters through it)")
+    elif "language" in m:  # one spatial stream: the sentence enters its decoder
+        _choice(m["language"]["encoder"], LANGUAGE_ENCODERS, "model.language.encoder")
+        if m["language"]["encoder"] == "clip":
+            raise ModelConfigError("model.language.encoder = 'clip' shares the CLIP RN50 of the semantic stream; "
+                                   "without it use minilm, transformers or hf_clip")
     if m["lateral"] and set(streams) != set(STREAMS):
         raise ModelConfigError(f"model.lateral needs both streams (spatial -> semantic); model.streams = {streams}")
     _positive_int(m["crop_size"], "model.crop_size")

@@ -17,6 +17,7 @@ import torch
 import torch.nn as nn
 
 from cliport6d.models.blocks import Bottleneck, Conv2d, init_weights, make_norm, resize_to, stage
+from cliport6d.models.fusion import LanguageFusion
 
 
 def level_sizes(size: tuple[int, int], n_levels: int) -> list[tuple[int, int]]:
@@ -35,12 +36,18 @@ class SpatialStream(nn.Module):
     ``decoder_widths[j]`` is decoder stage ``j``; stage ``j`` upsamples to the size of encoder level
     ``len(widths) - 2 - j`` while there is one, then later stages stay at full resolution.
 
-    ``forward(x (N, in_ch, H, W)) -> (out (N, out_dim, H, W), laterals)`` where ``laterals`` are the
-    ``len(decoder_widths) + 1`` maps entering each decoder stage and the head, coarse to fine.
+    ``forward(x (N, in_ch, H, W), lang (N, D) | None) -> (out (N, out_dim, H, W), laterals)`` where
+    ``laterals`` are the ``len(decoder_widths) + 1`` maps entering each decoder stage and the head,
+    coarse to fine.
+
+    ``lang_dim`` (a one-stream model with language, no semantic stream to carry it): the sentence
+    embedding is fused (``lang_fusion``) into the map entering every decoder stage, as CLIPort's
+    semantic decoder fuses it before each up-block; the fused maps are the laterals.
     """
 
     def __init__(self, in_ch: int, out_dim: int, widths: Sequence[int], decoder_widths: Sequence[int],
-                 head_width: int = 16, norm: str = "none") -> None:
+                 head_width: int = 16, norm: str = "none", lang_dim: int | None = None,
+                 lang_fusion: str = "mult") -> None:
         super().__init__()
         if len(widths) < 2 or len(decoder_widths) < len(widths) - 1:
             raise ValueError(
@@ -58,17 +65,21 @@ class SpatialStream(nn.Module):
             Bottleneck(decoder_widths[-1], head_width, out_dim, norm=norm, final_relu=False),
             Bottleneck(out_dim, head_width, out_dim, norm=norm, final_relu=False, project=False),
         )
+        self.lang = (nn.ModuleList(LanguageFusion(lang_fusion, chans[j], lang_dim) for j in range(len(decoder_widths)))
+                     if lang_dim is not None else None)
         self.lateral_channels: list[int] = chans
         self.n_levels = len(widths)
         init_weights(self)
 
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    def forward(self, x: torch.Tensor, lang: torch.Tensor | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
         sizes = level_sizes(tuple(x.shape[-2:]), self.n_levels)
         x = self.stem(x)
         for layer in self.encoder:
             x = layer(x)
         laterals = []
         for j, layer in enumerate(self.decoder):
+            if self.lang is not None:
+                x = self.lang[j](x, lang)
             laterals.append(x)
             x = resize_to(layer(x), sizes[max(self.n_levels - 2 - j, 0)])
         laterals.append(x)

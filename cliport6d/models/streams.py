@@ -3,7 +3,8 @@
 Images travel as one raw ``rgbd (N, 4, H, W)`` tensor: RGB in [0, 1] and height in metres above
 ``z_min``; each stream normalises what it reads. The spatial stream sees RGB-D, the semantic
 stream sees CLIP features of the RGB (computed once outside, so the attention and key networks
-share one pass of the frozen tower) and the sentence embedding.
+share one pass of the frozen tower) and the sentence embedding. Without a semantic stream, a
+sentence embedding (``lang_dim``) enters the spatial stream's decoder instead.
 """
 
 from __future__ import annotations
@@ -48,7 +49,8 @@ class StreamNet(nn.Module):
         self.spatial_input = SpatialInput(z_range) if SPATIAL in streams else None
         self.spatial = (
             SpatialStream(4, out_dim, cfg["spatial"]["widths"], cfg["spatial"]["decoder_widths"],
-                          cfg["spatial"]["head_width"], cfg["norm"])
+                          cfg["spatial"]["head_width"], cfg["norm"],
+                          lang_dim if SEMANTIC not in streams else None, cfg["fusion"]["language"])
             if SPATIAL in streams else None
         )
         self.semantic = None
@@ -65,7 +67,7 @@ class StreamNet(nn.Module):
         laterals = None
         out = None
         if self.spatial is not None:
-            out, laterals = self.spatial(self.spatial_input(rgbd))
+            out, laterals = self.spatial(self.spatial_input(rgbd), lang if self.spatial.lang is not None else None)
         if self.semantic is not None:
             sem = self.semantic(clip[0], clip[1], lang, laterals if self.semantic.laterals is not None else None, size)
             out = sem if out is None else self.fusion(out, sem)

@@ -1,0 +1,24 @@
+# The model for a 2-core CPU: one Transporter ResNet stream on RGB-D with the MiniLM sentence
+# embedding fused (FiLM) into the map entering each decoder stage, as CLIPort's semantic decoder
+# fuses language; no CLIP tower (offline its weights are random: most of cliport_cpu's compute for
+# no semantics). Widths, crop and norm were chosen by benchmarks/bench_train.py and the learning
+# experiments (README "Training on 2 CPU cores").
+defaults:
+  - transporter
+  - _self_
+name: transporter_lang_cpu
+norm: none                   # GroupNorm cost 1.6x the step time (benchmarks/bench_train.py)
+spatial:
+  widths: [16, 32, 64, 128]      # stem/level 0 at 1x, then /2, /4, /8: full-resolution work dominates
+  decoder_widths: [64, 32, 16]
+  head_width: 16
+language:
+  encoder: minilm            # a real pretrained sentence encoder that loads offline
+  weights: null
+  freeze: true
+  config: {}
+fusion:
+  language: film
+  attention: add
+  transport: concat
+crop_size: 32

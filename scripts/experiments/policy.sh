@@ -1,0 +1,26 @@
+#!/usr/bin/env bash
+# One learning experiment on a 2-core CPU (README "Policies trained on 2 CPU cores"): demos, one
+# training run of model=transporter_lang_cpu at batch 8 for STEPS steps (stopped at 60 minutes
+# whatever happens), every checkpoint on 20 val episodes, the best on 50 test episodes beside the
+# random agent and the oracle, then report.md and the learning curves. Run it on an idle machine.
+#   ./scripts/experiments/policy.sh TASK MODE OUT [STEPS] [N_DEMOS] [train.py overrides ...]
+#   e.g. ./scripts/experiments/policy.sh put-blocks-in-bowls-seen-colors planar_cpu OUT 4000 100
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+TASK="$1"; MODE="$2"; OUT="$3"; STEPS="${4:-4000}"; N="${5:-100}"
+shift $(( $# < 5 ? $# : 5 ))
+RUN="$OUT/run-n$N"
+COMMON=(task="$TASK" mode="$MODE")
+mkdir -p "$OUT"
+$PY scripts/demos.py "${COMMON[@]}" split=train n="$N" data_dir="$OUT/data" workers=2
+$PY scripts/demos.py "${COMMON[@]}" split=val n=20 data_dir="$OUT/data" workers=2
+$PY scripts/train.py "${COMMON[@]}" data_dir="$OUT/data" n_demos="$N" n_val_demos=20 run_dir="$RUN" \
+    model=transporter_lang_cpu recipe=cpu steps="$STEPS" \
+    save_every=$(( STEPS / 5 )) val_every=$(( STEPS / 5 )) time_limit_min=60 threads=2 "$@"
+$PY scripts/eval.py "${COMMON[@]}" split=val checkpoint=all n_episodes=20 run_dir="$RUN" threads=2
+$PY scripts/eval.py "${COMMON[@]}" split=test checkpoint=best n_episodes=50 run_dir="$RUN" threads=2 \
+    save_viz=true save_video=true viz_episodes=2
+for AGENT in random oracle; do
+  $PY scripts/eval.py "${COMMON[@]}" split=test agent=$AGENT n_episodes=50 run_dir="$OUT/baselines"
+done
+$PY scripts/curves.py "$RUN"
+$PY scripts/report.py "$OUT" "$RUN/results" "$OUT/baselines/results"
