@@ -3,6 +3,7 @@ import pytest
 
 from cliport6d.geometry import HeightmapSpec
 from cliport6d.perception import PointCloud, backproject, fuse, fuse_reference, fuse_views, merge_views
+from cliport6d.perception.fusion import Z_MIN_TOLERANCE
 
 SPEC = HeightmapSpec(((-0.365, 0.135), (-0.5, 0.5), (0.0, 0.3)), 0.003125)
 
@@ -35,6 +36,29 @@ def test_fuse_definition_on_hand_made_points():
     assert td.height[r, c] == pytest.approx(0.10, abs=1e-5) and tuple(td.color[r, c]) == (2, 2, 2)  # max z; z >= z_max cropped
     assert td.valid.sum() == 1  # x = 0.2 is outside x bounds, z < 0 below z bounds
     assert td.height[~td.valid].max() == 0 and td.color[~td.valid].max() == 0
+
+
+def test_points_a_fraction_of_a_millimetre_below_z_min_are_table():
+    # The renderer's table top comes back up to ~2 mm low (int16 millimetre storage): such points are
+    # kept at height 0 and make their cells valid; points clearly below z_min are still cropped.
+    xyz = np.array([[-0.2011, -0.2011, -0.0005], [-0.1011, 0.1011, -0.0015], [0.0011, 0.3011, -0.005], [-0.3011, 0.0011, -0.05]], np.float32)
+    rgb = np.array([[10, 20, 30], [40, 50, 60], [70, 80, 90], [1, 2, 3]], np.uint8)
+    cloud = PointCloud(xyz, rgb, np.zeros(len(xyz), np.int32))
+    rc = SPEC.world_to_pixel(xyz[:, :2])
+    assert Z_MIN_TOLERANCE >= 0.0015
+    for td in (fuse(cloud, SPEC), fuse_reference([cloud], SPEC)):
+        assert td.valid[rc[0, 0], rc[0, 1]] and td.valid[rc[1, 0], rc[1, 1]]
+        assert td.height[rc[0, 0], rc[0, 1]] == 0.0 and td.height[rc[1, 0], rc[1, 1]] == 0.0
+        assert tuple(td.color[rc[0, 0], rc[0, 1]]) == (10, 20, 30)
+        assert td.valid.sum() == 2  # -5 mm and -5 cm: below the tolerance, cropped
+        assert td.height.min() == 0.0
+    assert fuse(cloud, SPEC, z_tolerance=0.0).valid.sum() == 0  # the old strict crop
+    # below z_min the higher point still gives the colour (both read height 0)
+    pair = PointCloud(np.array([[0.0011, 0.0011, -0.0015], [0.0011, 0.0011, -0.0005]], np.float32),
+                      np.array([[200, 0, 0], [0, 0, 9]], np.uint8), np.zeros(2, np.int32))
+    r, c = SPEC.world_to_pixel(pair.xyz[0, :2])
+    for td in (fuse(pair, SPEC), fuse_reference([pair], SPEC)):
+        assert td.height[r, c] == 0.0 and tuple(td.color[r, c]) == (0, 0, 9)
 
 
 def test_merge_views_drops_nan_and_excluded_ids():
@@ -117,6 +141,26 @@ def test_box_appears_at_right_cells_height_and_colour(box_scene):
     # the table around the box reads ~0
     far = SPEC.world_to_pixel(np.array([x + 0.15, y]))
     assert td.height[far[0], far[1]] < 0.005
+
+
+def test_bare_table_fuses_without_holes(make_boxes_env):
+    # cliport3 at 640 x 480 onto CLIPort's 320 x 160 grid: every cell sees several table points, but
+    # ~15 % of them read a fraction of a millimetre below z = 0; cropping those left ~2 % of the
+    # cells empty. With the tolerance only a few cells at the image edges stay empty.
+    from cliport6d.sim.cameras import load_rig_config
+
+    rig = load_rig_config("cliport3")
+    rig["width"], rig["height"] = 640, 480
+    far = {"half_size": [0.01, 0.01, 0.01], "xy": [0.35, 0.0], "yaw": 0.0, "color": [0.5, 0.5, 0.5]}  # out of the grid
+    env = make_boxes_env([far], camera=rig)
+    env.reset(seed=0)
+    u = env.unwrapped
+    views = list(u.capture().views.values())
+    td = fuse_views(views, SPEC, u.robot_segmentation_ids())
+    strict = fuse_views(views, SPEC, u.robot_segmentation_ids(), z_tolerance=0.0)
+    assert 1 - td.valid.mean() < 0.005, f"{(~td.valid).sum()} empty cells on a bare table"
+    assert 1 - strict.valid.mean() > 2 * (1 - td.valid.mean())
+    assert td.height.max() < 0.003  # the table reads ~0 everywhere
 
 
 def test_object_hidden_from_one_camera_is_still_fused(make_boxes_env):

@@ -11,6 +11,11 @@ pulls and pushes need), falling back to RRTConnect towards the inverse-kinematic
 the current posture when the screw walk fails or wanders. A keypoint may ask for ``straight`` (the
 screw motion or nothing: no detour while holding a handle or a cup), a lower ``speed`` or a ``hold``.
 
+A move whose target no posture can reach fails before any planning (``Executor._unreachable``: beyond
+the arm's reach from the shoulder, or the TCP below the table top), with a reason that says so: a
+weak policy's stray keypoint ends its step at once instead of after the screw walk and the inverse
+kinematics' restarts. RRTConnect searches for at most ``rrt_time`` seconds.
+
 Collision checks are off only where contact is the point: the planner always checks the arm
 against itself and against the table (a slab just below its surface), and knows nothing of the
 objects on it, which the gripper is meant to touch (grasping a block or a cup, holding a drawer
@@ -44,6 +49,13 @@ _IK_CANONICAL_SEEDS = (
     np.array([0.0, 0.4, 0.3, -2.5, -2.2, 1.5, 0.5]),
     np.array([0.0, 0.2, 0.0, -2.0, 0.0, 2.2, 0.785]),
 )
+# No TCP pose lies farther than this (metres) from the shoulder (the origin of joint 2, fixed in the
+# base frame): shoulder -> elbow 0.3266 + elbow -> wrist 0.3928 + wrist -> TCP 0.2281 is the Panda's
+# arm stretched out (its URDF's link offsets; 200k random postures reached at most 0.9474). A target
+# beyond it fails without planning; the 2.5 mm margin keeps every reachable pose on the planning side.
+PANDA_REACH = 0.95
+# Seconds (wall clock) RRTConnect may search (``Executor``'s ``rrt_time``): mplib's default.
+_RRT_TIME = 1.0
 # Speed-up of the last joint's velocity / acceleration limits for turns about the tool axis.
 _ROLL_SPEEDUP = 2.5
 # A screw motion that swings the tool axis by less than this (radians) is taken without the IK check.
@@ -74,16 +86,22 @@ class Executor:
         ik_seeds: random restarts of the inverse kinematics behind the RRT fallback.
         plan_table: give the planner the table top (a slab just below z = 0), so no posture or path
             puts an arm link into the table (a wrist turned down beside a side grasp would).
+        rrt_time: seconds (wall clock) RRTConnect may search before a move or the return home
+            fails; mplib's default of 1 s. The oracles' searches connect within 0.1 s when the
+            process has a core to itself, but the limit is wall-clock time, and beside other jobs
+            on a shared machine a search can take 20x longer: keep the margin there.
     """
 
     def __init__(self, env, gripper_steps: int = 12, joint_speed: float = 0.9, ik_seeds: int = 20,
-                 plan_table: bool = True):
+                 plan_table: bool = True, rrt_time: float = _RRT_TIME):
         import mplib
 
         self.env = env
         self.base = env.unwrapped
         self.gripper_steps = gripper_steps
         self.ik_seeds = ik_seeds
+        self.rrt_time = float(rrt_time)
+        self.plan_table = plan_table
         agent = self.base.agent
         robot = agent.robot
         self.planner = mplib.Planner(
@@ -98,6 +116,8 @@ class Executor:
         self.planner.joint_vel_limits = np.asarray(self.planner.joint_vel_limits) * joint_speed
         self.planner.joint_acc_limits = np.asarray(self.planner.joint_acc_limits) * joint_speed
         self.n_arm = len(self.planner.joint_vel_limits)
+        # The shoulder (joint 2's origin) in the planner's base frame: the same in every posture.
+        self._shoulder = self._link_position("panda_link2", np.zeros(self.n_arm))
         if plan_table:
             self._add_table()
         self.grip_closed = False
@@ -137,14 +157,16 @@ class Executor:
     def _plan(self, pose: Pose, straight: bool = False) -> dict | str:
         """A joint trajectory to the TCP ``pose``, or the planners' failure status.
 
-        A turn about the tool axis alone (pouring) is a motion of the last joint alone, taken the
-        short way round. Otherwise a screw motion (straight line in SE(3)), unless its IK walk fails
-        or (when the tool axis swings by 30 deg or more) ends in a posture far from the
-        inverse-kinematics solution nearest the current joints: then RRTConnect to that nearest
-        solution (so the arm keeps its posture). With ``straight``, the screw motion or nothing.
-        mplib's time parameterisation can raise on badly conditioned paths; that is reported as a
-        failure too.
+        A target that no posture reaches (:meth:`_unreachable`) fails at once. A turn about the tool
+        axis alone (pouring) is a motion of the last joint alone, taken the short way round.
+        Otherwise a screw motion (straight line in SE(3)), unless its IK walk fails or (when the
+        tool axis swings by 30 deg or more) ends in a posture far from the inverse-kinematics
+        solution nearest the current joints: then RRTConnect to that nearest solution (so the arm
+        keeps its posture). With ``straight``, the screw motion or nothing. mplib's time
+        parameterisation can raise on badly conditioned paths; that is reported as a failure too.
         """
+        if (why := self._unreachable(pose)) is not None:
+            return f"plan:{why}"
         goal = np.hstack([pose.position, pose.quat])
         qpos = self._qpos()
         dt = self.base.control_timestep
@@ -167,10 +189,24 @@ class Executor:
         if isinstance(best, str):
             return f"plan:{best}"
         try:
-            res = self.planner.plan_qpos_to_qpos([best], qpos, time_step=dt)
+            res = self.planner.plan_qpos_to_qpos([best], qpos, time_step=dt, planning_time=self.rrt_time)
         except RuntimeError as e:
             return f"plan:{e}"
         return res if res["status"] == "Success" and len(res["position"]) else f"plan:{res['status']}"
+
+    def _unreachable(self, pose: Pose) -> str | None:
+        """Why no posture puts the TCP at the world ``pose``, from geometry alone (microseconds,
+        before any planning), or None when it may be reachable: the TCP below the planner's table
+        slab (with ``plan_table``; the inverse kinematics finds only colliding postures there), or
+        farther from the shoulder than the arm reaches (``PANDA_REACH``)."""
+        z = float(pose.position[2])
+        if self.plan_table and z < -TABLE_CLEARANCE:
+            return f"unreachable: TCP target at z = {z:.3f} m, below the table top"
+        goal = self.planner.transform_goal_to_wrt_base(np.hstack([pose.position, pose.quat]))
+        dist = float(np.linalg.norm(goal[:3] - self._shoulder))
+        if dist > PANDA_REACH:
+            return f"unreachable: TCP target {dist:.2f} m from the shoulder, beyond the arm's {PANDA_REACH:.2f} m reach"
+        return None
 
     def _ik_nearest(self, goal: np.ndarray, qpos: np.ndarray) -> np.ndarray | str:
         """The IK solution for the world TCP ``goal`` nearest the current joints, or the IK status.
@@ -203,6 +239,12 @@ class Executor:
         model = self.planner.pinocchio_model
         model.compute_forward_kinematics(self.planner.pad_qpos(np.asarray(qpos, dtype=np.float64).copy()))
         return np.asarray(model.get_link_pose(self.planner.link_name_2_idx[self.planner.move_group]))
+
+    def _link_position(self, link: str, qpos: np.ndarray) -> np.ndarray:
+        """(3,) origin of ``link`` in the planner's base frame at the arm joints ``qpos``."""
+        model = self.planner.pinocchio_model
+        model.compute_forward_kinematics(self.planner.pad_qpos(np.asarray(qpos, dtype=np.float64).copy()))
+        return np.asarray(model.get_link_pose(self.planner.link_name_2_idx[link]))[:3].copy()
 
     def _tool_roll_plan(self, pose: Pose, qpos: np.ndarray) -> dict | str | None:
         """A last-joint-only trajectory if ``pose`` differs from the current TCP pose (planner FK)
@@ -299,7 +341,8 @@ class Executor:
         if np.abs(self._qpos()[: self.n_arm] - home).max() < 1e-3:
             return None
         try:
-            res = self.planner.plan_qpos_to_qpos([home], self._qpos(), time_step=self.base.control_timestep)
+            res = self.planner.plan_qpos_to_qpos([home], self._qpos(), time_step=self.base.control_timestep,
+                                                 planning_time=self.rrt_time)
         except RuntimeError as e:
             return f"home:{e}"
         if res["status"] != "Success":

@@ -1,0 +1,77 @@
+"""The executor's fail-fast paths: a keypoint that no posture reaches ends its action at once, with a
+reason that says why, and the reach bound never turns away a pose the arm can take."""
+
+import time
+
+import numpy as np
+import pytest
+import sapien
+
+from cliport6d.actions import Keypoint, KeypointSequence
+from cliport6d.geometry import Pose
+from cliport6d.sim.robot import PANDA_REACH, TABLE_CLEARANCE, Executor
+from cliport6d.sim.scene import HOME_QPOS
+
+
+@pytest.fixture(scope="module")
+def executor(make_boxes_env):
+    box = {"half_size": [0.02, 0.02, 0.02], "xy": [-0.1, 0.2], "yaw": 0.0, "color": [0.9, 0.1, 0.1]}
+    env = make_boxes_env([box], control_mode="pd_joint_pos")
+    env.reset(seed=0)
+    return Executor(env)
+
+
+def _no_planning(executor, monkeypatch):
+    """Make every planner entry point an error: the failure must come before any planning."""
+    for name in ("IK", "plan_screw", "plan_qpos_to_qpos", "TOPP"):
+        monkeypatch.setattr(executor.planner, name, lambda *a, _n=name, **k: pytest.fail(f"planner.{_n} was called"))
+
+
+@pytest.mark.parametrize("position, words", [
+    ([0.9, 0.6, 0.2], "beyond the arm's 0.95 m reach"),  # 1.6 m in front of the base
+    ([-0.1, 0.0, -0.05], "below the table top"),
+])
+def test_unreachable_keypoint_fails_at_once_with_its_reason(executor, monkeypatch, position, words):
+    executor.env.reset(seed=0)
+    reachable = Keypoint.from_euler([-0.1, -0.1, 0.2], (0.0, 0.0, 0.0))
+    far = Keypoint.from_euler(position, (0.0, 0.0, 0.5), gripper=1.0, approach=0.0)
+    t = time.perf_counter()
+    assert executor.move_to(reachable.tcp_pose()) is None  # the arm leaves home first
+    _no_planning(executor, monkeypatch)
+    t_fail = time.perf_counter()
+    reason = executor.move_to(far.tcp_pose())
+    assert time.perf_counter() - t_fail < 0.5  # microseconds of geometry; wall-clock slack for a busy machine
+    assert reason.startswith("plan:unreachable") and words in reason, reason
+    monkeypatch.undo()
+    # through execute: the step ends at the far keypoint, the arm goes home, the reason is kept
+    res = executor.execute(KeypointSequence((reachable, far)))
+    assert not res.ok and res.failed_keypoint == 1
+    assert res.reason.startswith("move:plan:unreachable") and words in res.reason
+    assert np.abs(executor._qpos()[:7] - np.array(HOME_QPOS[:7])).max() < 0.02  # back home
+    assert time.perf_counter() - t < 60  # two short moves and the way home (~1 s on an idle core)
+
+
+def test_reach_bound_keeps_every_posture(executor):
+    # The TCP of random postures (the stretched-out ones included) never lies beyond PANDA_REACH, so
+    # the pre-check only ever rejects what the inverse kinematics could not solve either.
+    rng = np.random.default_rng(0)
+    lim = np.asarray(executor.planner.joint_limits)[: executor.n_arm]
+    qs = rng.uniform(lim[:, 0], lim[:, 1], (5000, executor.n_arm))
+    qs[::2, 1], qs[::2, 3] = rng.uniform(-0.2, 0.2, 2500), rng.uniform(lim[3, 1] - 0.2, lim[3, 1], 2500)  # nearly straight
+    bp = executor.base.agent.robot.pose.sp
+    dists = []
+    for q in qs:
+        tcp = executor._fk(q)
+        world = bp * sapien.Pose(tcp[:3], tcp[3:])
+        dists.append(np.linalg.norm(tcp[:3] - executor._shoulder))
+        if world.p[2] >= 0.0:
+            assert executor._unreachable(Pose(world.p, world.q)) is None
+    assert max(dists) < PANDA_REACH and max(dists) > PANDA_REACH - 0.05  # tight, not vacuous
+
+
+def test_below_the_table_ik_fails_anyway(executor):
+    # The table check rejects only what the inverse kinematics rejects too (fingers in the slab).
+    q = executor._qpos()
+    for euler in [(0.0, 0.0, 0.0), (0.0, -np.pi / 2, 0.0)]:
+        pose = Keypoint.from_euler([-0.1, 0.0, -TABLE_CLEARANCE - 0.001], euler).tcp_pose()
+        assert isinstance(executor._ik_nearest(np.hstack([pose.position, pose.quat]), q), str)
