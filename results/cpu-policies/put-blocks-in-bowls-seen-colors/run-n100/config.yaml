@@ -85,7 +85,7 @@ steps: 3000
 augment: true
 seed: 0
 resume: true
-stop_at: null
+stop_at: 2200
 time_limit_min: 60
 log_every: 10
 val_every: 600
