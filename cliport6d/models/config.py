@@ -153,10 +153,9 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     _choice(m["transport"]["query_rotation"], QUERY_ROTATIONS, "model.transport.query_rotation")
     if SEMANTIC in streams:
         _choice(m["semantic"]["backbone"], VISUAL_BACKBONES, "model.semantic.backbone")
+    if "language" in m:  # required with the semantic stream; without it the sentence enters the spatial decoder
         _choice(m["language"]["encoder"], LANGUAGE_ENCODERS, "model.language.encoder")
-    elif "language" in m:  # one spatial stream: the sentence enters its decoder
-        _choice(m["language"]["encoder"], LANGUAGE_ENCODERS, "model.language.encoder")
-        if m["language"]["encoder"] == "clip":
+        if SEMANTIC not in streams and m["language"]["encoder"] == "clip":
             raise ModelConfigError("model.language.encoder = 'clip' shares the CLIP RN50 of the semantic stream; "
                                    "without it use minilm, transformers or hf_clip")
     if m["lateral"] and set(streams) != set(STREAMS):
