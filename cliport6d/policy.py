@@ -58,6 +58,18 @@ class PlanarPrimitive:
         return KeypointSequence(tuple(out))
 
 
+def labels_to_action(rc: np.ndarray, yaw_bin: np.ndarray, z: np.ndarray, roll_bin: np.ndarray, pitch_bin: np.ndarray,
+                     gripper: np.ndarray, height: np.ndarray, spec: LabelSpec, primitive: PlanarPrimitive) -> KeypointSequence:
+    """The one way from per-keypoint labels to the executed action, for a model's prediction and
+    for ``agent=oracle_labels`` alike: ``rc (K, 2)`` cells, ``yaw_bin``/``roll_bin``/``pitch_bin
+    (K,)`` bins, ``z (K,)`` metres above z_min, ``gripper (K,)`` closed probability (or state),
+    ``height (H, W)`` the top-down map the cells index. Planar: ``primitive`` (pick and place, z
+    from the heightmap; z, roll, pitch and gripper are not used); 6-DoF: :func:`labels.decode`."""
+    if not spec.sixdof:
+        return primitive.keypoints(np.asarray(rc), bin_to_yaw(np.asarray(yaw_bin), spec.n_rotations), height, spec)
+    return decode(rc, yaw_bin, z, roll_bin, pitch_bin, gripper, spec)
+
+
 class ModelPolicy:
     """A trained :class:`~cliport6d.models.CLIPort6D` as a policy.
 
@@ -84,19 +96,17 @@ class ModelPolicy:
         pred = self.model.predict(torch.from_numpy(topdown.color[None]), torch.from_numpy(topdown.height[None]), [instruction])
         self.last_prediction = pred
         kps = pred.keypoints[0]
-        if not self.spec.sixdof:
-            return self.primitive.keypoints(np.array([(p.row, p.col) for p in kps]), np.array([p.yaw for p in kps]),
-                                            topdown.height, self.spec)
-        oracle = env.unwrapped.oracle() if self.privileged else None
+        oracle = env.unwrapped.oracle() if self.spec.sixdof and self.privileged else None
         if self.privileged_keypoint_count and oracle is not None:
             kps = kps[: len(oracle)]
-        out = []
-        for k, p in enumerate(kps):
-            grip = p.gripper if p.gripper is not None else GRIPPER_OPEN
-            if self.privileged_gripper and oracle is not None and k < len(oracle):
-                grip = oracle[k].gripper
-            out.append(Keypoint.from_euler(p.position, p.euler, gripper=float(grip >= 0.5)))
-        return KeypointSequence(tuple(out))
+        gripper = np.array([GRIPPER_OPEN if p.gripper is None else p.gripper for p in kps], np.float32)
+        if self.privileged_gripper and oracle is not None:
+            n = min(len(kps), len(oracle))
+            gripper[:n] = [kp.gripper for kp in oracle[:n]]
+        return labels_to_action(np.array([(p.row, p.col) for p in kps]), np.array([p.yaw_bin for p in kps]),
+                                np.array([p.z for p in kps]), self.spec.roll_pitch_to_bin(np.array([p.roll for p in kps])),
+                                self.spec.roll_pitch_to_bin(np.array([p.pitch for p in kps])), gripper, topdown.height,
+                                self.spec, self.primitive)
 
 
 class RandomPolicy:
@@ -138,8 +148,8 @@ class OraclePolicy:
     With ``labels`` (``agent=oracle_labels``) each action is rounded to that mode's training labels
     (cell centres, yaw / roll / pitch bin centres, gripper) and executed the way
     :class:`ModelPolicy` executes a prediction of those labels, losing the oracle's execution
-    options (straight, speed, hold; approach / retreat become the mode's): 6-DoF through
-    ``labels.decode``, planar through :meth:`PlanarPrimitive.keypoints` (z from the heightmap).
+    options (straight, speed, hold; approach / retreat become the mode's) through
+    :func:`labels_to_action`, as a prediction is (planar: z from the heightmap).
     The score is that of a model that predicts every label exactly: the ceiling the mode's
     discretisation and primitive leave a learned policy.
     """
@@ -156,7 +166,5 @@ class OraclePolicy:
         if action is None or self.labels is None:
             return action
         y = encode(action, self.labels)
-        if not self.labels.sixdof:
-            return self.primitive.keypoints(y["rc"], bin_to_yaw(y["yaw_bin"], self.labels.n_rotations), topdown.height,
-                                            self.labels)
-        return decode(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"], self.labels)
+        return labels_to_action(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"], topdown.height,
+                                self.labels, self.primitive)

@@ -1,4 +1,4 @@
-"""Task base class, colour and seed splits, and the registry / loader of task files.
+"""Task base class, seed splits, and the registry / loader of task files.
 
 A task is a ManiSkill3 env (a :class:`~cliport6d.sim.scene.TabletopEnv`) registered by name with
 :func:`register_task`. It adds what CLIPort-style learning needs: the instruction for the current
@@ -35,38 +35,6 @@ def episode_seed(split: str, index: int) -> int:
     if not 0 <= index < 10_000_000:
         raise ValueError(f"episode index {index} outside [0, 10^7)")
     return SPLIT_SEED_OFFSET[split] + index
-
-
-# ---- colours: CLIPort's palette and its seen / unseen split ---------------------------------------
-COLORS = {
-    "blue": (78, 121, 167), "red": (255, 87, 89), "green": (89, 169, 79), "orange": (242, 142, 43),
-    "yellow": (237, 201, 72), "purple": (176, 122, 161), "pink": (255, 157, 167), "cyan": (118, 183, 178),
-    "brown": (156, 117, 95), "gray": (186, 176, 172), "white": (255, 255, 255),
-}
-# CLIPort trains on TRAIN_COLORS; its "unseen" evaluations add orange, purple, pink and white.
-SEEN_COLORS = ("blue", "red", "green", "yellow", "brown", "gray", "cyan")
-UNSEEN_COLORS = ("orange", "purple", "pink", "white")
-
-
-def rgba(name: str) -> list[float]:
-    r, g, b = COLORS[name]
-    return [r / 255, g / 255, b / 255, 1.0]
-
-
-def goal_colors(variant: str, split: str) -> tuple[str, ...]:
-    """Colours the instruction's objects are drawn from.
-
-    ``seen`` variants use the seen colours in every split. ``unseen`` variants train on seen colours
-    and are validated / tested on the unseen ones, so every evaluated instruction names a colour
-    never seen in training. ``all`` is the union (distractors).
-    """
-    if variant == "all":
-        return SEEN_COLORS + UNSEEN_COLORS
-    if variant == "seen" or split == "train":
-        return SEEN_COLORS
-    if variant == "unseen":
-        return UNSEEN_COLORS
-    raise ValueError(f"unknown colour variant '{variant}'; expected seen, unseen or all")
 
 
 # ---- the base class --------------------------------------------------------------------------------

@@ -595,12 +595,13 @@ def test_every_model_yaml_builds_and_runs(name):
 
 
 def test_variants_differ_from_cliport_only_in_their_ablation():
-    """Each variant yaml is complete, so keep the copies from drifting: beyond name, the keys a
+    """Each ablation is ``cliport`` plus its own keys (``defaults: [cliport]``; ``transporter`` is
+    written out, as it drops the semantic and language sections): resolved, beyond name, the keys a
     variant changes are exactly the ones its ablation is about."""
     base = model_yaml("cliport")
     expected = {
         "transporter": {"streams", "lateral", "skip", "semantic", "language"},
-        "clip_only": {"streams", "lateral", "spatial"},
+        "clip_only": {"streams", "lateral"},
         "no_skip": {"skip"}, "no_lateral": {"lateral"},
         "untrained_semantic": {"semantic.weights", "semantic.freeze", "language.weights", "language.freeze"},
         "language_only": {"input.blank_image"}, "vision_only": {"input.blank_instruction"},

@@ -11,11 +11,12 @@ import pytest
 import sapien
 
 from cliport6d.actions import pick_place
+from cliport6d.colors import COLORS, UNSEEN_COLORS, rgba
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.robot import Executor
 from cliport6d.sim.shapes import (HELD_OUT_SHAPES, MAX_GRASP_WIDTH, SHAPE_NAMES, TRAIN_SHAPES, finger_clearance,
                                   make_shape, rot2, shape_set)
-from cliport6d.task import COLORS, UNSEEN_COLORS, episode_seed, rgba
+from cliport6d.task import episode_seed
 
 PYRAMID = "stack-block-pyramid-seq-seen-colors"
 HANOI = "towers-of-hanoi-seq-seen-colors"

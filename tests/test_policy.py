@@ -1,4 +1,4 @@
-"""cliport6d.policy without a simulator: every planar policy executes through one primitive."""
+"""cliport6d.policy without a simulator: every policy executes its labels through one function."""
 
 from __future__ import annotations
 
@@ -8,17 +8,27 @@ from types import SimpleNamespace
 import numpy as np
 from omegaconf import OmegaConf
 
-from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, pick_place
-from cliport6d.data.labels import LabelSpec
+import pytest
+
+from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence, pick_place
+from cliport6d.data.labels import LabelSpec, encode
 from cliport6d.geometry import bin_to_yaw, yaw_to_bin
+from cliport6d.models.cliport import PredictedKeypoint
 from cliport6d.perception import TopDown
-from cliport6d.policy import OraclePolicy, PlanarPrimitive, RandomPolicy
+from cliport6d.policy import ModelPolicy, OraclePolicy, PlanarPrimitive, RandomPolicy
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 MODE = {**OmegaConf.to_container(OmegaConf.load(CONFIGS / "mode" / "planar.yaml")),
         **OmegaConf.to_container(OmegaConf.load(CONFIGS / "mode" / "planar_tiny.yaml"))}
 MODE.pop("defaults", None)
 SPEC = LabelSpec.from_config(MODE)
+
+
+def mode_config(name: str) -> dict:
+    """``configs/mode/<name>.yaml`` over its base (one level of defaults, as the modes have)."""
+    cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "mode" / f"{name}.yaml"))
+    base = [d for d in cfg.pop("defaults", []) if d != "_self_"]
+    return {**(mode_config(base[0]) if base else {}), **cfg}
 
 
 def scene() -> TopDown:
@@ -62,3 +72,49 @@ def test_random_policy_is_seeded_and_picks_an_occupied_cell():
     assert all(np.allclose(x.position, y.position) for x, y in zip(a, b))
     r, c = SPEC.heightmap.world_to_pixel(a[0].position[None])[0]
     assert top.height[r, c] > 0.01
+
+
+class LabelModel:
+    """A stand-in model that predicts exactly the labels of ``action`` (what a perfect model would)."""
+
+    def __init__(self, action: KeypointSequence, spec: LabelSpec):
+        self.y, self.spec = encode(action, spec), spec
+
+    def eval(self):
+        return self
+
+    def predict(self, color, height, instruction):
+        y, spec = self.y, self.spec
+        kps = [PredictedKeypoint(row=int(rc[0]), col=int(rc[1]), yaw_bin=int(yb), yaw=float(bin_to_yaw(yb, spec.n_rotations)),
+                                 z=float(z), roll=float(spec.bin_to_roll_pitch(rb)), pitch=float(spec.bin_to_roll_pitch(pb)),
+                                 gripper=float(g), stop=None, position=np.zeros(3))
+               for rc, yb, z, rb, pb, g in zip(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"])]
+        return SimpleNamespace(keypoints=[kps])
+
+
+@pytest.mark.parametrize("mode_name", ["planar_tiny", "sixdof_tiny"])
+def test_oracle_labels_execute_exactly_what_a_label_perfect_model_does(mode_name):
+    """agent=oracle_labels is the exact ceiling of the model path: the same labels give the same
+    executed keypoints through ModelPolicy as through OraclePolicy(labels)."""
+    mode = mode_config(mode_name)
+    spec = LabelSpec.from_config(mode)
+    h, w = spec.heightmap.shape
+    height = np.zeros((h, w), np.float32)
+    height[h // 4: h // 4 + 3, w // 4: w // 4 + 3] = 0.05
+    top = TopDown(np.zeros((h, w, 3), np.uint8), height, np.ones((h, w), bool))
+    rng = np.random.default_rng(0)
+    lo, hi = np.array(spec.heightmap.bounds)[:2, 0] + 0.05, np.array(spec.heightmap.bounds)[:2, 1] - 0.05
+    for _ in range(3):  # a few random oracle actions
+        n = 2 if not spec.sixdof else 5
+        action = KeypointSequence(tuple(
+            Keypoint.from_euler([*rng.uniform(lo, hi), rng.uniform(0.05, 0.3)],
+                                [0.0, 0.0, rng.uniform(-np.pi, np.pi)] if not spec.sixdof else rng.uniform(-np.pi, np.pi, 3),
+                                gripper=float(k % 2))
+            for k in range(n)))
+        env = SimpleNamespace(unwrapped=SimpleNamespace(oracle=lambda: action))
+        want = OraclePolicy(spec, mode)(top, "", env)
+        got = ModelPolicy(LabelModel(action, spec), spec, mode)(top, "", env)
+        assert len(got) == len(want) == n
+        for a, b in zip(got, want):
+            assert np.allclose(a.position, b.position) and np.allclose(a.quat, b.quat)
+            assert (a.gripper, a.approach, a.retreat) == (b.gripper, b.approach, b.retreat)

@@ -8,10 +8,11 @@ import pytest
 import sapien
 import torch
 
+from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS, rgba
 from cliport6d.sim import particles as P
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.robot import Executor
-from cliport6d.task import SEEN_COLORS, UNSEEN_COLORS, episode_seed, make_task, rgba
+from cliport6d.task import episode_seed, make_task
 
 
 @pytest.fixture(scope="module")

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 
+from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS, goal_colors
 from cliport6d.geometry import HeightmapSpec
 from cliport6d.rollout import oracle_act, run_episode
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.robot import Executor
-from cliport6d.task import SEEN_COLORS, UNSEEN_COLORS, episode_seed, goal_colors, make_task, task_names
+from cliport6d.task import episode_seed, make_task, task_names
 
 ALL_TASKS = task_names()
 SPEC = HeightmapSpec(((-0.465, 0.255), (-0.45, 0.45), (0.0, 0.6)), 0.005625)  # sixdof spec covers both

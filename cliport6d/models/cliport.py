@@ -133,7 +133,7 @@ class CLIPort6D(nn.Module):
                                   cfg["transport"]["correlation"], cfg["transport"]["query_microbatch"])
             pose_heads = (
                 PoseHeads(feat, cfg["heads"]["hidden"], self.max_keypoints, self.n_rotations, z_range, heads["z"],
-                          settings.roll_pitch_bins, heads["gripper"], heads["stop"], lang_dim)
+                          settings.roll_pitch_bins, heads["gripper"], heads["stop"], lang_dim, cfg["heads"]["z_from"])
                 if settings.any_pose_head else None
             )
             self.decoder = KeypointDecoder(attention, transport, pose_heads, self.max_keypoints, self.n_rotations)

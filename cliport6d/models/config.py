@@ -20,6 +20,7 @@ from cliport6d.models.blocks import NORMS
 from cliport6d.models.encoders import LANGUAGE_ENCODERS, VISUAL_BACKBONES
 from cliport6d.models.errors import ModelConfigError
 from cliport6d.models.fusion import LANGUAGE_FUSIONS, MAP_FUSIONS
+from cliport6d.models.heads import Z_FROM
 from cliport6d.models.streams import SEMANTIC, SPATIAL, STREAMS
 from cliport6d.models.transport import CORRELATIONS, QUERY_ROTATIONS
 
@@ -38,7 +39,7 @@ _SECTIONS = {
     "language": {"encoder", "weights", "freeze", "config"},
     "fusion": {"language", "attention", "transport"},
     "transport": {"kernel_dim", "correlation", "query_rotation", "query_microbatch"},
-    "heads": {"pick_yaw", "z", "roll_pitch", "roll_pitch_bins", "gripper", "stop", "feature_dim", "hidden"},
+    "heads": {"pick_yaw", "z", "z_from", "roll_pitch", "roll_pitch_bins", "gripper", "stop", "feature_dim", "hidden"},
     "input": {"blank_image", "blank_instruction"},
     "loss_weights": set(LOSS_TERMS),
 }
@@ -164,6 +165,7 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     _positive_int(m["transport"]["kernel_dim"], "model.transport.kernel_dim")
     if m["transport"]["query_microbatch"] is not None:
         _positive_int(m["transport"]["query_microbatch"], "model.transport.query_microbatch (or null)")
+    _choice(m["heads"]["z_from"], Z_FROM, "model.heads.z_from")
     _positive_int(m["heads"]["feature_dim"], "model.heads.feature_dim")
     _positive_int(m["heads"]["hidden"], "model.heads.hidden")
     if m["crop_size"] % 2:

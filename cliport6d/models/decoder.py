@@ -20,7 +20,7 @@ import torch.nn as nn
 from cliport6d.models.attention import Attention
 from cliport6d.models.heads import PoseHeads
 from cliport6d.models.streams import ClipFeatures
-from cliport6d.models.transport import Transport
+from cliport6d.models.transport import Queries, Transport
 
 
 @dataclass
@@ -96,23 +96,22 @@ class KeypointDecoder(nn.Module):
 
     # -- shared pieces -------------------------------------------------------------------------
     def _transport(self, scene: Scene, key: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor,
-                   step: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+                   step: torch.Tensor) -> tuple[Queries, torch.Tensor]:
         """Queries at ``pivots`` and their ``(N, R, H, W)`` logits."""
         queries = self.transport.queries(scene.rgbd, index, pivots, scene.lang, scene.clip_fn)
         return queries, self.transport(key, queries, index, self.film(step))
 
     def _head_inputs(self, local_map: torch.Tensor, index: torch.Tensor, rc: torch.Tensor, height_map: torch.Tensor,
-                     queries: torch.Tensor | None, rot: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+                     queries: Queries | None, rot: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(local, context, height) for cells ``rc (n, 2)`` of samples ``index (n,)``: ``local_map
-        (B, F, H, W)`` at the cell, the chosen rotation ``rot (n,)`` of ``queries (n, R, C, h, w)``
-        pooled (zeros without queries), and the height map at the cell."""
+        (B, F, H, W)`` at the cell, the pooled context of the chosen rotation ``rot (n,)`` of the n
+        ``queries`` (zeros without queries), and the height map at the cell."""
         r, c = rc[:, 0], rc[:, 1]
         local = local_map[index, :, r, c]
         if queries is None:
             context = torch.zeros_like(local)
         else:
-            kd = self.transport.kernel_dim
-            context = queries[torch.arange(len(index), device=index.device), rot, kd:].float().mean((-2, -1))
+            context = queries.context[torch.arange(len(index), device=index.device), rot]
         return local, context, height_map[index, r, c]
 
     # -- training ------------------------------------------------------------------------------

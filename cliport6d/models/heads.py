@@ -7,8 +7,10 @@ value at the cell; learned embeddings of the keypoint index (the step context) a
 absolute yaw bin, and a projection of the sentence embedding (what to do next -- open, tilt,
 stop -- depends on the task as much as on the scene), are added after the first layer.
 
-Parameterisation: z is regressed as an offset from the map's height at the cell, scaled by the
-spec's z range, so "at the surface" is the zero output; roll and pitch are classified into the
+Parameterisation: z is regressed, scaled by the spec's z range, either as an offset from the map's
+height at the cell (``z_from="height"``: "at the surface" is the zero output) or as metres above
+z_min (``"table"``: the height stays an input, but a cell one off across an edge -- a cabinet's
+front, a cup's rim -- no longer moves the output by the edge's height); roll and pitch are classified into the
 mode's bins (a multimodal grasp-tilt distribution stays representable, which a regression is not).
 """
 
@@ -16,6 +18,8 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
+
+Z_FROM = ("height", "table")
 
 
 class PoseHeads(nn.Module):
@@ -27,9 +31,13 @@ class PoseHeads(nn.Module):
     """
 
     def __init__(self, feature_dim: int, hidden: int, max_keypoints: int, n_rotations: int, z_range: float,
-                 z: bool, roll_pitch_bins: int, gripper: bool, stop: bool, lang_dim: int | None) -> None:
+                 z: bool, roll_pitch_bins: int, gripper: bool, stop: bool, lang_dim: int | None,
+                 z_from: str) -> None:
         super().__init__()
+        if z_from not in Z_FROM:
+            raise ValueError(f"unknown z_from {z_from!r}; expected one of {Z_FROM}")
         self.z_range = float(z_range)
+        self.z_from_height = z_from == "height"
         self.inp = nn.Linear(2 * feature_dim + 1, hidden)
         self.step = nn.Embedding(max_keypoints, hidden)
         self.yaw = nn.Embedding(n_rotations, hidden)
@@ -53,7 +61,7 @@ class PoseHeads(nn.Module):
         for name, layer in self.outputs.items():
             y = layer(h)
             if name == "z":
-                out[name] = height + self.z_range * y[:, 0]
+                out[name] = self.z_range * y[:, 0] + (height if self.z_from_height else 0.0)
             elif name in ("gripper", "stop"):
                 out[name] = y[:, 0]
             else:

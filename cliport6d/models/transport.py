@@ -27,7 +27,7 @@ not rotation-equivariant, so the rotated kernels differ from those of rotated in
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 import torch
@@ -134,6 +134,14 @@ def wide_crop_size(crop_size: int, multiple: int = 32) -> int:
     return multiple * math.ceil((crop_size * math.sqrt(2.0) + 2) / multiple)
 
 
+class Queries(NamedTuple):
+    """The query network's output for N crops: ``kernels (N, R, kernel_dim, crop, crop)``, one per
+    rotation, and ``context (N, R, head_dim)``, the head channels pooled over each rotated crop."""
+
+    kernels: torch.Tensor
+    context: torch.Tensor
+
+
 class Transport(nn.Module):
     """Key network on the whole map, query network on crops around the previous keypoint.
 
@@ -159,22 +167,28 @@ class Transport(nn.Module):
         return self.key_net(rgbd, clip, lang)
 
     def queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
-                clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> torch.Tensor:
-        """Query features for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col)
-        -> ``(N, R, kernel_dim + head_dim, crop, crop)``."""
+                clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
+        """Query kernels and head context for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col)."""
         src = rgbd[index]
         lang = None if lang is None else lang[index]
+        kd = self.kernel_dim
         if self.query_rotation == "input":
             crops = rotated_crops(src, pivots, self.angles, self.crop_size)  # (N, R, 4, h, w)
             flat = crops.flatten(0, 1)
             flat_lang = None if lang is None else lang.repeat_interleave(self.n_rotations, dim=0)
             out = self._query_net(flat, clip_fn(flat[:, :3]), flat_lang)
-            return out.reshape(crops.shape[0], self.n_rotations, *out.shape[1:])
+            out = out.reshape(crops.shape[0], self.n_rotations, *out.shape[1:])
+            return Queries(out[:, :, :kd], out[:, :, kd:].float().mean((-2, -1)))
         side = wide_crop_size(self.crop_size)
         wide = rotated_crops(src, pivots, torch.zeros_like(self.angles[:1]), side)[:, 0]  # (N, 4, s, s), unrotated
-        feats = self._query_net(wide, clip_fn(wide[:, :3]), lang)
+        feats = self._query_net(wide, clip_fn(wide[:, :3]), lang).float()
         centre = torch.full((feats.shape[0], 2), float(side // 2), device=feats.device)
-        return rotated_crops(feats.float(), centre, self.angles, self.crop_size)
+        # Only the correlated channels need every rotation; the head context is pooled over the
+        # unrotated crop (it differs from a rotated crop's pool only in the corners).
+        lo = side // 2 - self.crop_size // 2
+        context = feats[:, kd:, lo:lo + self.crop_size, lo:lo + self.crop_size].mean((-2, -1))
+        return Queries(rotated_crops(feats[:, :kd], centre, self.angles, self.crop_size),
+                       context[:, None].expand(-1, self.n_rotations, -1))
 
     def _query_net(self, rgbd: torch.Tensor, clip: ClipFeatures | None, lang: torch.Tensor | None) -> torch.Tensor:
         """The query network on ``(M, 4, h, w)`` crops, in micro-batches of ``query_microbatch``
@@ -192,7 +206,7 @@ class Transport(nn.Module):
                                                           use_reentrant=False, respect_saved_tensors_hooks=False))
         return torch.cat(outs)
 
-    def forward(self, key: torch.Tensor, queries: torch.Tensor, index: torch.Tensor,
+    def forward(self, key: torch.Tensor, queries: Queries, index: torch.Tensor,
                 film: torch.Tensor | None = None) -> torch.Tensor:
         """Correlate the first ``kernel_dim`` channels -> logits ``(N, R, H, W)``.
 
@@ -200,7 +214,7 @@ class Transport(nn.Module):
         context of the keypoint decoder; zero-initialised, so a fresh model is plain CLIPort).
         """
         kd = self.kernel_dim
-        q = queries[:, :, :kd].float()
+        q = queries.kernels.float()
         if film is not None:
             gamma, beta = film[:, None, :kd, None, None], film[:, None, kd:, None, None]
             q = q * (1 + gamma) + beta

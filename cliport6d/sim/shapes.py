@@ -25,10 +25,10 @@ import numpy as np
 import sapien
 import trimesh
 
+from cliport6d.colors import goal_colors
 from cliport6d.geometry import Pose, wrap_angle
 from cliport6d.sim.objects import MAX_REACH, WORKSPACE_X, WORKSPACE_Y, build_mesh, yaw_quat
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
-from cliport6d.task import goal_colors
 
 # ---- the Panda's fingers (ManiSkill panda_v2 collision boxes, in the TCP frame) ---------------------
 FINGER_PAD_HALF_WIDTH = 0.0088  # half-extent of a pad across the closing direction

@@ -38,7 +38,8 @@ transport:
   query_microbatch: null     # training: the query network on at most this many crops at a time, recomputed in backward (exact; less memory, slower)
 heads:
   pick_yaw: true             # keypoint-0 yaw bins from the attention map (a parallel gripper needs it)
-  z: true                    # 6-DoF only: height regression (offset from the heightmap)
+  z: true                    # 6-DoF only: height regression
+  z_from: height             # height: an offset from the heightmap at the cell | table: metres above z_min
   roll_pitch: true           # 6-DoF only: roll and pitch bins
   roll_pitch_bins: null      # null: the mode's roll_pitch_bins (must equal it if set)
   gripper: true              # 6-DoF only: gripper closed/open

@@ -1,49 +1,8 @@
 # Vision-only ablation (VLMbench's 6D-CLIPort variants): the instruction is replaced by the empty
 # string, so only the image informs the prediction. Otherwise as cliport.yaml.
+defaults:
+  - cliport
+  - _self_
 name: vision_only
-init_seed: 0                 # seeds every initialisation (frozen random encoders included)
-precision: fp32              # fp32 | bf16 (autocast for the conv streams; correlation, heads, losses stay fp32)
-streams: [spatial, semantic] # which streams run: spatial (RGB-D ResNet), semantic (CLIP + language)
-lateral: true                # spatial -> semantic lateral connections after each decoder stage
-skip: true                   # CLIP intermediate layers -> semantic decoder skip connections
-norm: none                   # none (CLIPort's batchnorm: False) | batch | group, in every trainable block
-spatial:
-  widths: [64, 128, 256, 512, 1024]          # stem/level 0 at 1x, then one stride-2 level each (to 1/16)
-  decoder_widths: [512, 256, 128, 64, 32]    # back up to 1x; the maps entering them are the laterals
-  head_width: 16                             # bottleneck width of the output head
-semantic:
-  backbone: clip_rn50        # clip_rn50 (open_clip RN50) | clip_vit (transformers)
-  weights: openai            # openai (or another open_clip tag) | /path/to/checkpoint | random
-  freeze: true
-  decoder_widths: [1024, 512, 256, 128, 64, 32, 16]  # conv on prepool, 3 up-blocks, 3 stages
-  config: {}                 # clip_vit with weights: random: transformers CLIPVisionConfig kwargs
-language:
-  encoder: clip              # clip (open_clip text tower) | hf_clip | transformers | minilm | none
-  weights: openai            # as semantic.weights (hub id or folder for hf_clip / transformers)
-  freeze: true
-  config: {}                 # hf_clip with weights: random: CLIPTextConfig kwargs
-fusion:
-  language: mult             # sentence -> semantic decoder: mult | add | max | concat | film
-  attention: add             # attention streams: add | mult | max | concat
-  transport: concat          # transport streams (CLIPort's "conv": concat, ReLU, 1x1 conv)
-n_rotations: null            # null: the mode's n_rotations (yaw bins, transport rotations; CLIPort: 36)
-crop_size: 64                # transport query crop (pixels, even)
-transport:
-  kernel_dim: 3              # correlated channels (CLIPort: 3; one key map serves every 6-DoF step, more helps there)
-  correlation: fft           # fft | unfold | conv (CLIPort's F.conv2d; slow backward)
-  query_rotation: input      # input (exact, CLIPort) | features (APPROXIMATION: rotate query features)
-  query_microbatch: null     # training: the query network on at most this many crops at a time, recomputed in backward (exact; less memory, slower)
-heads:
-  pick_yaw: true             # keypoint-0 yaw bins from the attention map (a parallel gripper needs it)
-  z: true                    # 6-DoF only: height regression (offset from the heightmap)
-  roll_pitch: true           # 6-DoF only: roll and pitch bins
-  roll_pitch_bins: null      # null: the mode's roll_pitch_bins (must equal it if set)
-  gripper: true              # 6-DoF only: gripper closed/open
-  stop: true                 # 6-DoF only: learned end of sequence
-  feature_dim: 16            # head channels added to the attention / transport outputs
-  hidden: 128
-max_keypoints: null          # null: the mode's max_keypoints (planar: 2)
 input:
-  blank_image: false         # language-only ablation: zero RGB-D
   blank_instruction: true    # ablated: empty instruction
-loss_weights: {attention: 1.0, pick_yaw: 1.0, transport: 1.0, z: 1.0, roll: 1.0, pitch: 1.0, gripper: 1.0, stop: 1.0}

@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
+from cliport6d.colors import rgba
 from cliport6d.geometry import Pose
 from cliport6d.sim.objects import actor_pose, build_block, yaw_quat
 from cliport6d.sim.shapes import CONTAINER_WALL, Grasp, Layout, choose_grasp, color_pool, place_container, rect_outline, rot2
-from cliport6d.task import Task, register_task, rgba
+from cliport6d.task import Task, register_task
 
 # Box sizes (x is the side the gripper closes across, at most 5 cm; heights keep the fingers above
 # the container walls when a box is set down).

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
+from cliport6d.colors import COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose, wrap_angle
 from cliport6d.sim.objects import actor_pose, build_block, build_bowl, sample_positions, yaw_quat
-from cliport6d.task import COLORS, Task, goal_colors, register_task, rgba
+from cliport6d.task import Task, register_task
 
 BLOCK_HALF = 0.02
 BOWL_RADIUS = 0.06

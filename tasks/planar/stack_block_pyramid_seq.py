@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
+from cliport6d.colors import rgba
 from cliport6d.geometry import Pose, wrap_angle
 from cliport6d.sim.objects import actor_pose, build_block, yaw_quat
 from cliport6d.sim.shapes import Layout, brown_shades, build_board, choose_grasp, color_pool, yaw_error
-from cliport6d.task import Task, register_task, rgba
+from cliport6d.task import Task, register_task
 
 BLOCK_HALF = 0.02
 STAND_TILE_HALF = (0.025, 0.025, 0.0025)  # three 5 x 5 x 0.5 cm tiles: CLIPort's 0.05 x 0.15 x 0.005 base

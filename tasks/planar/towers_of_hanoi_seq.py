@@ -7,10 +7,11 @@ from collections import deque
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
+from cliport6d.colors import rgba
 from cliport6d.geometry import Pose
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import GRASP_BELOW_TOP, Layout, brown_shades, build_board, build_ring, choose_grasp, color_pool
-from cliport6d.task import Task, register_task, rgba
+from cliport6d.task import Task, register_task
 
 N_DISKS = 3
 RING_OUTER = (0.020, 0.0245, 0.029)  # disk 0 is the smallest (CLIPort's order); widest grasp 5.8 cm
