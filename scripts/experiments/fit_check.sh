@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The fit check (README "Fit check"): can the learning chain succeed at all? For each task, train
-# model=transporter_lang_cpu on 10 demos and evaluate the last checkpoint on THOSE SAME 10 training
-# seeds (eval demo_seeds=: the seeds the demo files were made from), then diagnose it on the demo
-# files (per-keypoint label errors and which keypoint's execution fails). Run it on an idle machine.
+# the CPU model (transporter_lang_cpu; transporter_lang_cpu_sixdof in 6-DoF) on 10 demos and
+# evaluate the last checkpoint on THOSE SAME 10 training seeds (eval demo_seeds=: the seeds the
+# demo files were made from), then diagnose it on the demo files (per-keypoint label errors and
+# which keypoint's execution fails). Run it on an idle machine.
 #   ./scripts/experiments/fit_check.sh [OUT] [PLANAR_STEPS] [SIXDOF_STEPS]
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/fit-check}"
@@ -10,12 +11,12 @@ PLANAR_STEPS="${2:-600}"
 SIXDOF_STEPS="${3:-600}"
 mkdir -p "$OUT"
 
-fit() {  # TASK MODE STEPS [train.py overrides ...]
-  local task=$1 mode=$2 steps=$3 run="$OUT/$1"
-  shift 3
+fit() {  # TASK MODE MODEL STEPS [train.py overrides ...]
+  local task=$1 mode=$2 model=$3 steps=$4 run="$OUT/$1"
+  shift 4
   $PY scripts/demos.py task="$task" split=train n=10 data_dir="$OUT/data" mode="$mode" workers=2
   $PY scripts/demos.py task="$task" split=val n=5 data_dir="$OUT/data" mode="$mode" workers=2
-  $PY scripts/train.py task="$task" mode="$mode" model=transporter_lang_cpu data_dir="$OUT/data" n_demos=10 n_val_demos=5 \
+  $PY scripts/train.py task="$task" mode="$mode" model="$model" data_dir="$OUT/data" n_demos=10 n_val_demos=5 \
       recipe=cpu steps="$steps" save_every="$steps" \
       val_every=$(( steps / 2 )) threads=2 run_dir="$run" "$@"
   $PY scripts/eval.py task="$task" mode="$mode" split=train demo_seeds="$OUT/data" checkpoint=last n_episodes=10 \
@@ -23,7 +24,7 @@ fit() {  # TASK MODE STEPS [train.py overrides ...]
   $PY scripts/diagnose.py task="$task" checkpoint="$run/checkpoints/last.pt" data_dir="$OUT/data" split=train n_demos=10 \
       out_dir="$run/diagnose" threads=2
 }
-fit put-blocks-in-bowls-seen-colors planar_cpu "$PLANAR_STEPS"
-fit open-drawer sixdof_cpu "$SIXDOF_STEPS"
-fit pour-water-color-seen-colors sixdof_cpu "$SIXDOF_STEPS"
+fit put-blocks-in-bowls-seen-colors planar_cpu transporter_lang_cpu "$PLANAR_STEPS"
+fit open-drawer sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS"
+fit pour-water-color-seen-colors sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS"
 $PY scripts/report.py "$OUT" "$OUT"/*/results --split train

@@ -1,21 +1,26 @@
 #!/usr/bin/env bash
 # One learning experiment on a 2-core CPU (README "Policies trained on 2 CPU cores"): demos, one
-# training run of model=transporter_lang_cpu at batch 8 for STEPS steps (stopped at 60 minutes
-# whatever happens), every checkpoint on 20 val episodes, the best on 50 test episodes beside the
-# random agent and the oracle, then report.md and the learning curves. Run it on an idle machine.
+# training run at batch 8 for STEPS steps (stopped at 60 minutes whatever happens), every checkpoint
+# on 20 val episodes, the best on 50 test episodes beside the random agent and the oracle, then
+# report.md and the learning curves. Run it on an idle machine. The model is MODEL, by default
+# transporter_lang_cpu for planar modes and transporter_lang_cpu_sixdof for 6-DoF ones;
+# CHECKPOINTS (default 5) checkpoints are saved and validated.
 #   ./scripts/experiments/policy.sh TASK MODE OUT [STEPS] [N_DEMOS] [train.py overrides ...]
 #   e.g. ./scripts/experiments/policy.sh put-blocks-in-bowls-seen-colors planar_cpu OUT 4000 100
+#        CHECKPOINTS=3 ./scripts/experiments/policy.sh open-drawer sixdof_cpu OUT 1500 100
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 TASK="$1"; MODE="$2"; OUT="$3"; STEPS="${4:-4000}"; N="${5:-100}"
 shift $(( $# < 5 ? $# : 5 ))
+case "$MODE" in sixdof*) DEFAULT_MODEL=transporter_lang_cpu_sixdof ;; *) DEFAULT_MODEL=transporter_lang_cpu ;; esac
+MODEL="${MODEL:-$DEFAULT_MODEL}"
+EVERY=$(( STEPS / ${CHECKPOINTS:-5} ))
 RUN="$OUT/run-n$N"
 COMMON=(task="$TASK" mode="$MODE")
 mkdir -p "$OUT"
 $PY scripts/demos.py "${COMMON[@]}" split=train n="$N" data_dir="$OUT/data" workers=2
 $PY scripts/demos.py "${COMMON[@]}" split=val n=20 data_dir="$OUT/data" workers=2
 $PY scripts/train.py "${COMMON[@]}" data_dir="$OUT/data" n_demos="$N" n_val_demos=20 run_dir="$RUN" \
-    model=transporter_lang_cpu recipe=cpu steps="$STEPS" \
-    save_every=$(( STEPS / 5 )) val_every=$(( STEPS / 5 )) time_limit_min=60 threads=2 "$@"
+    model="$MODEL" recipe=cpu steps="$STEPS" save_every="$EVERY" val_every="$EVERY" time_limit_min=60 threads=2 "$@"
 $PY scripts/eval.py "${COMMON[@]}" split=val checkpoint=all n_episodes=20 run_dir="$RUN" threads=2
 $PY scripts/eval.py "${COMMON[@]}" split=test checkpoint=best n_episodes=50 run_dir="$RUN" threads=2 \
     save_viz=true save_video=true viz_episodes=2
