@@ -1,7 +1,8 @@
 """Training throughput of the CPU configurations: samples per second of the trainer's whole step.
 
     .venv/bin/python benchmarks/bench_train.py [--variants cliport_cpu transporter_lang_cpu ...]
-        [--modes planar_cpu sixdof_cpu] [--steps 6] [--threads 2] [--out results/benchmarks/train.json]
+        [--modes planar_cpu sixdof_cpu] [--steps 6] [--threads 2] [--allocator tuned|default]
+        [--out results/benchmarks/train.json]
 
 A step is what ``cliport6d.train`` does per batch: SE(2) augmentation and collation of in-memory
 samples (``augment_sample`` + ``collate``), the model's loss, backward and the trainer's optimiser
@@ -27,14 +28,18 @@ import numpy as np
 import torch
 from cpu_share import CpuShare
 
+from cliport6d import cpu
+
 ROOT = Path(__file__).resolve().parents[1]
-# (label, model config, batch size, overrides of the model config)
+# (label, model config, batch size, overrides of the model config, modes it runs in: None = all)
 DEFAULT_VARIANTS = [
-    ("cliport_cpu B=1", "cliport_cpu", 1, {}),
-    ("cliport_cpu B=8", "cliport_cpu", 8, {}),
-    ("transporter_lang_cpu B=8", "transporter_lang_cpu", 8, {}),
-    ("transporter_lang_cpu B=8 bf16", "transporter_lang_cpu", 8, {"precision": "bf16"}),
-    ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}),
+    ("cliport_cpu B=1", "cliport_cpu", 1, {}, None),
+    ("cliport_cpu B=8", "cliport_cpu", 8, {}, None),
+    ("transporter_lang_cpu B=8", "transporter_lang_cpu", 8, {}, None),
+    ("transporter_lang_cpu B=8 bf16", "transporter_lang_cpu", 8, {"precision": "bf16"}, None),
+    ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}, None),
+    ("transporter_lang_cpu_sixdof B=8", "transporter_lang_cpu_sixdof", 8, {}, ("sixdof_cpu",)),
+    ("transporter_lang_cpu_sixdof B=8 bf16", "transporter_lang_cpu_sixdof", 8, {"precision": "bf16"}, ("sixdof_cpu",)),
 ]
 
 
@@ -110,9 +115,13 @@ def main() -> None:
     ap.add_argument("--modes", nargs="+", default=["planar_cpu", "sixdof_cpu"])
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--allocator", choices=["tuned", "default"], default="tuned",
+                    help="tuned: the entry points' glibc settings (cliport6d.cpu); default: glibc's own")
     ap.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "train.json"))
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
+    if args.allocator == "tuned" and not cpu.keep_freed_memory():
+        sys.exit("--allocator tuned needs glibc's mallopt; use --allocator default")
     variants = [v for v in DEFAULT_VARIANTS if args.variants is None or v[0] in args.variants]
     if not variants:
         sys.exit(f"no variants match {args.variants}; known: {[v[0] for v in DEFAULT_VARIANTS]}")
@@ -120,25 +129,27 @@ def main() -> None:
     with CpuShare() as share:
         for mode in args.modes:
             base = None
-            for label, model_name, batch, overrides in variants:
+            for label, model_name, batch, overrides, modes in variants:
+                if modes is not None and mode not in modes:
+                    continue
                 r = run_variant(model_name, mode, batch, overrides, args.steps)
                 base = base or r["samples_per_s"]
                 r |= {"label": label, "vs_first": r["samples_per_s"] / base}
                 rows.append(r)
                 print(f"{mode} {label}: {r['samples_per_s']:.2f} samples/s ({r['step_s']:.2f} s/step)", flush=True)
-    cpu = share.summary()
-    lines = [f"Training throughput, {args.threads} threads, median of {args.steps} steps "
+    share_summary = share.summary()
+    lines = [f"Training throughput, {args.threads} threads, {args.allocator} allocator, median of {args.steps} steps "
              f"({platform.processor() or platform.machine()})", "",
              "| mode | variant | trainable M | s / step | data s / step | samples / s | vs first row of its mode |",
              "|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['mode']} | {r['label']} | {r['trainable_M']:.1f} | {r['step_s']:.3f} | {r['data_s']:.3f} | "
                      f"{r['samples_per_s']:.2f} | {r['vs_first']:.1f}x |")
-    lines += ["", f"CPU share during the run: {cpu}"]
+    lines += ["", f"CPU share during the run: {share_summary}"]
     print("\n".join(lines))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"rows": rows, "cpu": cpu, "threads": args.threads, "steps": args.steps}, indent=1))
+    out.write_text(json.dumps({"rows": rows, "cpu": share_summary, "threads": args.threads, "allocator": args.allocator, "steps": args.steps}, indent=1))
 
 
 if __name__ == "__main__":

@@ -37,6 +37,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
+from cliport6d import cpu
 from cliport6d.data.dataset import DatasetError, DemoDataset, collate
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import write_json_atomic, write_text_atomic
@@ -621,8 +622,7 @@ def diagnose(cfg: DictConfig) -> dict:
     ``cfg.out_dir`` and returns the result dict."""
     import torch
 
-    if cfg.threads:
-        torch.set_num_threads(int(cfg.threads))
+    cpu.configure(cfg.threads or None)
     device = str(cfg.device)
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"

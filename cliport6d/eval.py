@@ -12,15 +12,16 @@ from __future__ import annotations
 
 import collections
 import json
-import re
+import shutil
 from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
+from cliport6d import cpu
 from cliport6d.data.labels import LabelSpec
-from cliport6d.io import write_json_atomic
+from cliport6d.io import episode_viz_dir, result_name, write_json_atomic, write_text_atomic
 from cliport6d.models import CheckpointError, load_checkpoint
 from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
 from cliport6d.rollout import run_episode
@@ -79,17 +80,11 @@ def episode_seeds(task: str, split: str, n: int, demo_dir: str | None = None) ->
     return [int(f.stem) for f in files]
 
 
-def _result_name(task: str, split: str, agent: str, n_demos: int | None, ckpt: str) -> str:
-    tag = f"n{n_demos}" if n_demos is not None else "n-"
-    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{task}-{split}-{agent}-{tag}-{ckpt}") + ".json"
-
-
 def evaluate(cfg: DictConfig) -> list[Path]:
     """Run ``cfg`` (configs/eval.yaml); returns the result JSON paths."""
     import torch
 
-    if cfg.threads:
-        torch.set_num_threads(int(cfg.threads))
+    cpu.configure(cfg.threads or None)
     tasks = expand_tasks(cfg.task)
     run = Path(cfg.run_dir)
     out_dir = run / "results"
@@ -119,11 +114,11 @@ def evaluate(cfg: DictConfig) -> list[Path]:
                 policy = OraclePolicy(spec if cfg.agent == "oracle_labels" else None, mode)
             ck_name = ckpt_path.name if ckpt_path is not None else "-"
             n_demos = ck.extra.get("n_demos") if ck is not None else None
-            viz_dir = out_dir / "viz" / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name).removesuffix(".json")
+            result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
             episodes = []
             seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
             for i, seed in enumerate(tqdm(seeds, desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")):
-                record = _Recorder(policy, viz_dir / f"episode{i:03d}", spec, cfg) if (cfg.save_viz or cfg.save_video) and i < int(cfg.viz_episodes) else None
+                record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if (cfg.save_viz or cfg.save_video) and i < int(cfg.viz_episodes) else None
                 res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and cfg.save_video)
                 if record is not None:
                     record.finish(res, env)
@@ -147,7 +142,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
                       "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
                       "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
                       "summary": summary, "episodes": episodes, "config": OmegaConf.to_container(cfg, resolve=True)}
-            path = write_json_atomic(out_dir / _result_name(task, cfg.split, cfg.agent, n_demos, ck_name), result)
+            path = write_json_atomic(result_file, result)
             written.append(path)
             print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
                   f"success {summary['success_rate']:.2f} -> {path}")
@@ -160,6 +155,9 @@ class _Recorder:
 
     def __init__(self, policy, folder: Path, spec: LabelSpec, cfg: DictConfig):
         self.policy, self.folder, self.spec, self.cfg = policy, folder, spec, cfg
+        # An earlier evaluation's pictures (more steps, another model under the same checkpoint
+        # name) would otherwise sit beside this episode's and be shown as part of it.
+        shutil.rmtree(folder, ignore_errors=True)
         self.privileged = policy.privileged
         self.t = 0
 
@@ -179,7 +177,7 @@ class _Recorder:
                     place = vol[0].float().cpu().numpy().max(0)  # argmax over rotations
                     viz.save_png(self.folder / f"step{self.t:02d}_place{k + 1}_heatmap.png",
                                  viz.overlay_heatmap(topdown.color, place), scale=3)
-            (self.folder / f"step{self.t:02d}_instruction.txt").write_text(instruction + "\n")
+            write_text_atomic(self.folder / f"step{self.t:02d}_instruction.txt", instruction + "\n")
         self.t += 1
         return action
 

@@ -12,7 +12,7 @@ are 1.1 GB, held from the end of backward until the optimiser step, and AdamW's 
   in blocks of :data:`BLOCK` with one fp32 scale each (block-wise quantisation, Dettmers et al.
   2022, "8-bit Optimizers via Block-wise Quantization"): 2.2 GB of moments become 0.56 GB. It is
   an APPROXIMATION of AdamW (the moments carry ~1% rounding error), so it is a config choice
-  (``optim.moments: int8``) whose learning cost is measured in the README.
+  (``optim.moments: int8``) whose learning cost is measured in docs/experiments.md.
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@
 Rows are agents (model variants, baselines); columns are task x demo count; a cell is the mean
 score (0-100) with its 95% confidence interval. Rows that used privileged information at test time
 are marked. Only the checkpoint each row was reported with is shown (test split by default).
+The HTML browser (:mod:`cliport6d.browser`) shows the same table, built by :func:`results_table`.
 """
 
 from __future__ import annotations
@@ -10,13 +11,18 @@ from __future__ import annotations
 import csv
 import io
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
 from cliport6d.io import write_text_atomic
 
+Column = tuple[str, int | None]  # (task, n_demos); n_demos None: a baseline's only column
 
-def load_results(folders: Iterable[str | Path], split: str) -> list[dict]:
+
+def load_results(folders: Iterable[str | Path], split: str | None) -> list[dict]:
+    """Every result JSON under ``folders`` of ``split`` (None: every split), each with its path
+    in ``_file``."""
     rows = []
     for d in folders:
         for f in sorted(Path(d).rglob("*.json")):
@@ -24,15 +30,52 @@ def load_results(folders: Iterable[str | Path], split: str) -> list[dict]:
                 r = json.loads(f.read_text())
             except json.JSONDecodeError as e:
                 raise ValueError(f"{f}: not a readable result file ({e})") from e
-            if isinstance(r, dict) and "summary" in r and r.get("split") == split:
+            if isinstance(r, dict) and "summary" in r and (split is None or r.get("split") == split):
                 r["_file"] = str(f)
                 rows.append(r)
     return rows
 
 
-def _row_name(r: dict) -> str:
+def row_name(r: dict) -> str:
+    """The table row of result ``r``: the model's name or the baseline agent, marked if privileged."""
     name = r["model"] if r["agent"] == "model" else r["agent"]
     return name + (" (privileged)" if r["privileged"] else "")
+
+
+@dataclass
+class ResultsTable:
+    """The report's table: ``cells[(row, column)]`` is the result JSON (a dict) shown there."""
+
+    split: str
+    columns: list[Column]
+    rows: list[str]
+    cells: dict[tuple[str, Column], dict]
+
+    def header(self) -> list[str]:
+        """Column titles, e.g. ``put-blocks-in-bowls-seen-colors (10 demos)``."""
+        return [f"{t} ({n} demos)" if n is not None else t for t, n in self.columns]
+
+
+def cell_text(r: dict) -> str:
+    """``mean +- ci95 (success %)`` of result ``r``."""
+    s = r["summary"]
+    return f"{s['mean_score']:.1f} +- {s['ci95']:.1f} ({100 * s['success_rate']:.0f}%)"
+
+
+def results_table(results: list[dict], split: str) -> ResultsTable:
+    """Arrange ``results`` (of one split) into rows and columns; a cell holds the latest step."""
+    cols = sorted({(r["task"], r["n_demos"]) for r in results}, key=lambda c: (c[0], -1 if c[1] is None else c[1]))
+    rows = sorted({row_name(r) for r in results}, key=lambda n: (n.startswith(("random", "oracle")), n))
+    cell: dict[tuple[str, Column], dict] = {}
+    for r in results:
+        for c in cols:
+            # baselines (no demos) fill every demo-count column of their task
+            if r["task"] == c[0] and (r["n_demos"] == c[1] or r["n_demos"] is None):
+                key = (row_name(r), c)
+                if key not in cell or (r.get("step") or 0) > (cell[key].get("step") or 0):
+                    cell[key] = r
+    cols = [c for c in cols if c[1] is not None] or cols
+    return ResultsTable(split, cols, rows, cell)
 
 
 def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test") -> Path:
@@ -41,34 +84,23 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
     results = load_results(folders, split)
     if not results:
         raise FileNotFoundError(f"no {split} result JSONs under {[str(f) for f in folders]}; run scripts/eval.py split={split} first")
-    cols = sorted({(r["task"], r["n_demos"]) for r in results}, key=lambda c: (c[0], -1 if c[1] is None else c[1]))
-    rows = sorted({_row_name(r) for r in results}, key=lambda n: (n.startswith(("random", "oracle")), n))
-    cell: dict[tuple, dict] = {}
-    for r in results:
-        for c in cols:
-            # baselines (no demos) fill every demo-count column of their task
-            if r["task"] == c[0] and (r["n_demos"] == c[1] or r["n_demos"] is None):
-                key = (_row_name(r), c)
-                if key not in cell or (r.get("step") or 0) > (cell[key].get("step") or 0):
-                    cell[key] = r
-    cols = [c for c in cols if c[1] is not None] or cols
+    table = results_table(results, split)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    header = [f"{t} ({n} demos)" if n is not None else t for t, n in cols]
     md = [f"# Results ({split} split)", "",
           "Mean score (0-100, CLIPort's partial-credit scale) +- 95% confidence interval over episodes; "
           "success rate in brackets. Rows marked (privileged) read simulator state at test time.", "",
-          "| agent | " + " | ".join(header) + " |", "|---|" + "---|" * len(cols)]
+          "| agent | " + " | ".join(table.header()) + " |", "|---|" + "---|" * len(table.columns)]
     csv_rows = [["agent", "task", "n_demos", "mean_score", "ci95", "success_rate", "n_episodes", "checkpoint", "file"]]
-    for name in rows:
+    for name in table.rows:
         cells = []
-        for c in cols:
-            r = cell.get((name, c))
+        for c in table.columns:
+            r = table.cells.get((name, c))
             if r is None:
                 cells.append("-")
                 continue
             s = r["summary"]
-            cells.append(f"{s['mean_score']:.1f} +- {s['ci95']:.1f} ({100 * s['success_rate']:.0f}%)")
+            cells.append(cell_text(r))
             csv_rows.append([name, c[0], c[1], f"{s['mean_score']:.2f}", f"{s['ci95']:.2f}", f"{s['success_rate']:.3f}",
                              s["n_episodes"], r["checkpoint"], r["_file"]])
         md.append(f"| {name} | " + " | ".join(cells) + " |")

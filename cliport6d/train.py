@@ -23,8 +23,10 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from cliport6d.data.dataset import DemoDataset
+from cliport6d import cpu
+from cliport6d.data.dataset import DatasetError, DemoDataset
 from cliport6d.data.labels import LabelSpec
+from cliport6d.io import write_text_atomic
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
 from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
 from cliport6d.task import expand_tasks
@@ -121,21 +123,34 @@ def validation_loss(model: torch.nn.Module, data: DemoDataset, batch_size: int, 
     return {k: v / n for k, v in sums.items()}
 
 
+def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoDataset | None:
+    """The val split's first ``n_val_demos`` episodes per task, or None (one line printed) when
+    validation is off: ``val_every=0`` or ``n_val_demos=0``."""
+    if int(cfg.val_every) <= 0 or int(cfg.n_val_demos) <= 0:
+        why = "val_every=0" if int(cfg.val_every) <= 0 else "n_val_demos=0"
+        print(f"validation off ({why}): no val losses in metrics.jsonl or TensorBoard")
+        return None
+    try:
+        return DemoDataset(cfg.data_dir, tasks, "val", int(cfg.n_val_demos), spec)
+    except DatasetError as e:
+        raise DatasetError(f"validation (val_every={cfg.val_every}) reads n_val_demos={cfg.n_val_demos} episodes per "
+                           f"task from the val split: {e}; or set n_val_demos=0 to train without validation") from e
+
+
 def train(cfg: DictConfig) -> Path:
     """Train per ``cfg`` (configs/train.yaml); returns the run folder."""
     rank, world = _dist()
     device = torch.device(cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-    if cfg.threads:
-        torch.set_num_threads(int(cfg.threads))
+    cpu.configure(cfg.threads or None)
     run = Path(cfg.run_dir)
     ckdir = checkpoint_dir(run)
     tasks = expand_tasks(cfg.task)
     mode = OmegaConf.to_container(cfg.mode, resolve=True)
     spec = LabelSpec.from_config(mode)
     data = DemoDataset(cfg.data_dir, tasks, "train", int(cfg.n_demos), spec)
-    val = DemoDataset(cfg.data_dir, tasks, "val", int(cfg.n_val_demos), spec) if cfg.val_every > 0 else None
+    val = _val_dataset(cfg, tasks, spec)
 
     torch.manual_seed(int(cfg.seed))
     start = 0
@@ -164,10 +179,14 @@ def train(cfg: DictConfig) -> Path:
     writer = None
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
-        (run / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+        write_text_atomic(run / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
         from torch.utils.tensorboard import SummaryWriter
 
-        writer = SummaryWriter(str(run / "tb"))
+        # A killed run logged steps after the checkpoint this one starts from (a fresh start: step 0);
+        # they are logged again below, so drop them from metrics.jsonl and hide them in TensorBoard
+        # (purge_step: events at that step or later in older event files).
+        _truncate_metrics(run / "metrics.jsonl", start)
+        writer = SummaryWriter(str(run / "tb"), purge_step=start + 1)
     metrics_path = run / "metrics.jsonl"
     t_start = time.perf_counter()
 
@@ -232,6 +251,26 @@ def train(cfg: DictConfig) -> Path:
     if world > 1:
         torch.distributed.destroy_process_group()
     return run
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Keep only the rows of ``path`` (metrics.jsonl) logged at or before ``step`` (the checkpoint
+    a resumed run starts from; 0 for a fresh start), rewriting it atomically."""
+    if not path.is_file():
+        return
+    lines = path.read_text().splitlines(keepends=True)
+    # A kill can cut the last row short; it is after the checkpoint, so it goes with the others.
+    kept = [line for line in lines if (s := _row_step(line)) is not None and s <= step]
+    if len(kept) < len(lines):
+        write_text_atomic(path, "".join(kept))
+
+
+def _row_step(line: str) -> int | None:
+    """The ``step`` of one metrics.jsonl line; None for a blank or cut-short line."""
+    try:
+        return int(json.loads(line)["step"])
+    except (json.JSONDecodeError, KeyError, TypeError, ValueError):
+        return None
 
 
 def _append_jsonl(path: Path, row: dict[str, Any]) -> None:

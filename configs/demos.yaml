@@ -3,6 +3,7 @@ defaults:
   - mode: planar
   - camera: five
   - _self_
+  - override hydra/job_logging: cliport6d   # log_level below
 
 task: put-blocks-in-bowls-seen-colors
 split: train
@@ -11,6 +12,8 @@ data_dir: data
 workers: 1
 save_views: false     # also store each camera's rgb / depth / seg (large)
 task_dirs: []         # extra folders of user task files
+
+log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 
 hydra:
   run:

@@ -3,6 +3,7 @@
 defaults:
   - camera: null      # execute=true: null = the rig recorded in the demo files; camera=five|cliport3 to override
   - _self_
+  - override hydra/job_logging: cliport6d   # log_level below
 
 checkpoint: ???       # a training run's checkpoints/stepNNNNNNN.pt or last.pt
 data_dir: data
@@ -18,6 +19,8 @@ progress: true        # tqdm bars
 # VLMbench's protocol reads the oracle at test time (execute=true only); marked in the output.
 privileged_keypoint_count: false
 privileged_gripper: false
+
+log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 
 hydra:
   run:

@@ -3,6 +3,7 @@ defaults:
   - mode: planar      # used by agent=random / oracle; a model uses the mode it was trained with
   - camera: five      # use the rig the demonstrations were made with
   - _self_
+  - override hydra/job_logging: cliport6d   # log_level below
 
 task: put-blocks-in-bowls-seen-colors
 split: test
@@ -20,6 +21,8 @@ video_camera: front
 # VLMbench's protocol reads the oracle at test time; these are privileged and marked in reports.
 privileged_keypoint_count: false
 privileged_gripper: false
+
+log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 
 hydra:
   run:

@@ -3,11 +3,14 @@ defaults:
   - mode: planar
   - camera: five
   - _self_
+  - override hydra/job_logging: cliport6d   # log_level below
 
 task: cliport6d-boxes
 seed: 0
 out_dir: ${hydra:runtime.output_dir}
 scale: 2          # enlarge the fused maps in the PNGs for readability
+
+log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 
 hydra:
   run:

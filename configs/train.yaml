@@ -4,6 +4,7 @@ defaults:
   - model: cliport
   - _self_
   - recipe: cliport    # batch size and learning-rate schedule: cliport | cpu (configs/recipe/)
+  - override hydra/job_logging: cliport6d   # log_level below
 
 task: put-blocks-in-bowls-seen-colors
 n_demos: 10
@@ -30,6 +31,8 @@ optim:
   # fp32 | int8: int8 is an APPROXIMATION of AdamW, both moments in 8-bit blocks (Dettmers et al.
   # 2022): 2.2 GB of moments become 0.56 GB at full size; needs the in-backward optimiser
   moments: fp32
+
+log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 
 hydra:
   run:

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Set up (idempotent), then the main job end to end on a small default:
 # demos -> train -> val (every checkpoint) -> test (best val checkpoint) + random and oracle
-# baselines -> report.md, learning curves and pictures. About 12-15 minutes on 2 CPU cores.
+# baselines -> report.md, learning curves and pictures, and index.html to browse them. About 12-15
+# minutes on 2 CPU cores.
 #   ./scripts/quickstart.sh [OUT_DIR]        (default outputs/quickstart)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -15,7 +16,7 @@ MODE=(mode=planar_cpu)
 $PY scripts/show_obs.py task=$TASK out_dir="$OUT/scene" seed=0 camera.width=320 camera.height=240
 $PY scripts/demos.py task=$TASK split=train n=10 data_dir="$OUT/data" workers=2 "${MODE[@]}"
 $PY scripts/demos.py task=$TASK split=val n=5 data_dir="$OUT/data" workers=2 "${MODE[@]}"
-# The CPU model (README "Policies trained on 2 CPU cores") at batch 8 on the 10 demos.
+# The CPU model (docs/models.md) at batch 8 on the 10 demos.
 $PY scripts/train.py task=$TASK model=transporter_lang_cpu n_demos=10 n_val_demos=5 steps=500 recipe=cpu \
     save_every=250 val_every=250 threads=2 \
     data_dir="$OUT/data" run_dir="$OUT/run" "${MODE[@]}"
@@ -29,3 +30,4 @@ $PY scripts/report.py "$OUT" "$OUT/run/results" > /dev/null
 echo "[quickstart] scene pictures: $OUT/scene; heatmaps and rollout GIFs: $OUT/run/results/viz"
 echo "[quickstart] learning curves: $OUT/run/learning_curves.png"
 echo "[quickstart] report: $(cd "$OUT" && pwd)/report.md"
+echo "[quickstart] browser (open from file://): $(cd "$OUT" && pwd)/index.html"

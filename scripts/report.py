@@ -1,15 +1,17 @@
-"""Gather evaluation results into a CLIPort-style table.
+"""Gather evaluation results into a CLIPort-style table and a static HTML browser.
 
     .venv/bin/python scripts/report.py OUT_DIR [RESULT_FOLDER ...] [--split test]
 
-Reads every result JSON under the result folders (default: OUT_DIR itself) and writes
-OUT_DIR/report.md and OUT_DIR/report.csv.
+Reads every result JSON under the result folders (default: OUT_DIR itself), e.g. RUN/results, and
+writes OUT_DIR/report.md, OUT_DIR/report.csv and OUT_DIR/index.html (open it in a browser from
+file://: the table, each training run's learning curves, every episode with its pictures).
 """
 
 from __future__ import annotations
 
 import argparse
 
+from cliport6d.browser import write_browser
 from cliport6d.report import write_report
 
 
@@ -19,9 +21,12 @@ def main() -> None:
     ap.add_argument("folders", nargs="*")
     ap.add_argument("--split", default="test")
     args = ap.parse_args()
-    path = write_report(args.folders or [args.out_dir], args.out_dir, args.split)
+    folders = args.folders or [args.out_dir]
+    path = write_report(folders, args.out_dir, args.split)
+    index = write_browser(folders, args.out_dir, args.split)
     print(path.read_text())
     print(f"report: {path.resolve()}")
+    print(f"browser: {index.resolve()}")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One-time (and idempotent) set-up of everything cliport6d needs on a Debian bookworm machine:
 #   1. Debian packages (Vulkan loader, EGL/GL, libusb for open3d, ffmpeg-free video via imageio, g++
-#      for torch.compile's CPU kernels: the 8-bit optimiser's fused update).
+#      for torch.compile's CPU kernels: the 8-bit optimiser's fused update; chromium, which the tests
+#      load the HTML evaluation browser in, headless).
 #   2. Mesa >= 25 lavapipe from bookworm-backports, unpacked into .deps/mesa with its own ICD json,
 #      only when no GPU Vulkan driver is present (SAPIEN rejects bookworm's Mesa 22.3).
 #   3. .venv/ with `pip install -e .[dev]` under scripts/constraints.txt.
@@ -15,7 +16,7 @@ SUDO=""
 if [ "$(id -u)" != 0 ]; then SUDO="sudo"; fi
 
 # ---- 1. Debian packages -------------------------------------------------------------------------
-APT_PKGS=(g++ libusb-1.0-0 libvulkan1 libegl1 libgl1 libglib2.0-0 libgomp1 libllvm15 libx11-xcb1 libxcb-dri3-0 libxcb-present0 libxcb-randr0 libxcb-shm0 libxcb-sync1 libxcb-xfixes0 libxshmfence1 libwayland-client0 libelf1 libzstd1 libexpat1)
+APT_PKGS=(g++ chromium libusb-1.0-0 libvulkan1 libegl1 libgl1 libglib2.0-0 libgomp1 libllvm15 libx11-xcb1 libxcb-dri3-0 libxcb-present0 libxcb-randr0 libxcb-shm0 libxcb-sync1 libxcb-xfixes0 libxshmfence1 libwayland-client0 libelf1 libzstd1 libexpat1)
 missing=()
 for p in "${APT_PKGS[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -1,8 +1,11 @@
-"""demos -> train -> eval (val all, test best, baselines) -> report, on a tiny config."""
+"""demos -> train -> eval (val all, test best, baselines) -> report and HTML browser (loaded in
+headless Chromium), on a tiny config; quiet output; re-running an evaluation."""
 
 import json
+import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -20,25 +23,48 @@ def run(script, *args, check=True):
     return p
 
 
-@pytest.mark.slow
-def test_demos_train_eval_report(tmp_path):
-    data, runs = tmp_path / "data", tmp_path / "run"
+@dataclass
+class TinyRun:
+    """A tiny run made once per module: 2 train and 1 val demos, 4 training steps, val on every
+    checkpoint, the best on test with pictures and GIFs, and the random and oracle baselines."""
+
+    root: Path
+    run: Path
+    outputs: dict[str, str]  # script -> its stdout + stderr (the last call of each)
+    eval_random: list[str]  # the random baseline's eval.py arguments, to run it again
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny-run")
+    data, runs = root / "data", root / "run"
+    outputs = {}
     for split, n in (("train", 2), ("val", 1)):
         run("demos.py", f"task={TASK}", f"split={split}", f"n={n}", f"data_dir={data}", *TINY)
-    run("train.py", f"task={TASK}", "model=tiny", "mode=planar_tiny", "n_demos=2", "n_val_demos=1", "steps=4",
-        "save_every=2", "val_every=2", "log_every=2", f"data_dir={data}", f"run_dir={runs}")
+    p = run("train.py", f"task={TASK}", "model=tiny", "mode=planar_tiny", "n_demos=2", "n_val_demos=1", "steps=4",
+            "save_every=2", "val_every=2", "log_every=2", f"data_dir={data}", f"run_dir={runs}")
+    outputs["train.py"] = p.stdout + p.stderr
+    common = [f"task={TASK}", "n_episodes=1", f"run_dir={runs}", *TINY]
+    run("eval.py", "split=val", "checkpoint=all", *common)
+    p = run("eval.py", "split=test", "checkpoint=best", "save_viz=true", "save_video=true", "viz_episodes=1", *common)
+    outputs["eval.py"] = p.stdout + p.stderr
+    eval_random = ["split=test", "agent=random", *common]
+    run("eval.py", *eval_random)
+    run("eval.py", "split=test", "agent=oracle", *common)
+    return TinyRun(root, runs, outputs, eval_random)
+
+
+@pytest.mark.slow
+def test_demos_train_eval_report(tiny_run, tmp_path):
+    runs = tiny_run.run
     assert sorted(p.name for p in (runs / "checkpoints").glob("*.pt")) == ["last.pt", "step0000002.pt", "step0000004.pt"]
     assert (runs / "config.yaml").is_file() and any((runs / "tb").iterdir())
     metrics = [json.loads(line) for line in (runs / "metrics.jsonl").read_text().splitlines()]
     assert any("val/total" in m for m in metrics) and any("loss/attention" in m for m in metrics)
 
-    common = [f"task={TASK}", "n_episodes=1", f"run_dir={runs}", *TINY]
-    run("eval.py", "split=val", "checkpoint=all", *common)
-    run("eval.py", "split=test", "checkpoint=best", "save_viz=true", "save_video=true", "viz_episodes=1", *common)
-    run("eval.py", "split=test", "agent=random", *common)
-    run("eval.py", "split=test", "agent=oracle", *common)
     results = {p.name: json.loads(p.read_text()) for p in (runs / "results").glob("*.json")}
     assert len([n for n in results if "-val-" in n]) == 2
+    assert not [p.name for p in (runs / "results").iterdir() if p.name.startswith(".")]  # no temporary files left
     test = [r for r in results.values() if r["split"] == "test"]
     assert {r["agent"] for r in test} == {"model", "random", "oracle"}
     for r in results.values():
@@ -59,6 +85,90 @@ def test_demos_train_eval_report(tmp_path):
     assert "cliport" in md or "tiny" in md
     assert "random" in md and "oracle (privileged)" in md
     assert len((out / "report.csv").read_text().splitlines()) == 4
+    assert f"browser: {(out / 'index.html').resolve()}" in p.stdout
+
+
+@pytest.mark.slow
+def test_library_info_logs_are_off(tiny_run):
+    """A stage prints its progress bar and summary; libraries' INFO logging (open_clip's ~10
+    lines per model built) is off unless log_level=INFO."""
+    for script, text in tiny_run.outputs.items():
+        assert "[INFO]" not in text, f"{script} printed INFO logs:\n{text[-2000:]}"
+    assert "run folder:" in tiny_run.outputs["train.py"] and "score" in tiny_run.outputs["eval.py"]
+
+
+def test_log_level_option_sets_the_root_logger():
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from cliport6d.sim.cameras import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        for name in ("train", "eval", "demos", "diagnose", "show_obs"):
+            c = compose(name, return_hydra_config=True)
+            assert c.hydra.job_logging.root.level == "WARNING", name
+        c = compose("eval", overrides=["log_level=INFO"], return_hydra_config=True)
+        assert OmegaConf.to_container(c.hydra.job_logging.root, resolve=True)["level"] == "INFO"
+
+
+@pytest.mark.slow
+def test_eval_run_again_writes_the_same_result(tiny_run):
+    """Result JSONs carry no timing fields, so re-running an evaluation (say after a kill) writes
+    the same file, byte for byte."""
+    path = next((tiny_run.run / "results").glob("*-test-random-*.json"))
+    before = path.read_text()
+    run("eval.py", *tiny_run.eval_random)
+    assert path.read_text() == before
+
+
+def _chromium() -> str:
+    path = shutil.which("chromium")
+    if path is None:
+        pytest.fail("chromium is not installed; scripts/setup.sh installs it (the Debian package chromium)")
+    return path
+
+
+def _headless(page: Path, profile: Path, *args: str) -> subprocess.CompletedProcess:
+    """Chromium, headless and offline (its profile in ``profile``), on ``page`` from file://."""
+    cmd = [_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
+           "--disable-extensions", "--disable-background-networking", f"--user-data-dir={profile}",
+           *args, page.resolve().as_uri()]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
+    assert p.returncode == 0, f"{' '.join(cmd)} failed:\n{p.stderr[-3000:]}"
+    return p
+
+
+@pytest.mark.slow
+def test_browser_renders_in_chromium(tiny_run, tmp_path_factory):
+    """report.py's index.html and an episode page load in headless Chromium from file://, every
+    file they reference exists and is a whole image, and the screenshots are left as artefacts
+    (a mktemp folder: kept when a test fails or with --basetemp, unlike a passing test's tmp_path)."""
+    from PIL import Image
+
+    from test_browser import local_references
+
+    tmp_path = tmp_path_factory.mktemp("browser")
+    out = tmp_path / "report"
+    run("report.py", str(out), str(tiny_run.run / "results"))
+    index = out / "index.html"
+    dom = _headless(index, tmp_path / "profile", "--dump-dom").stdout
+    assert "<table>" in dom and "oracle (privileged)" in dom and dom.count("<svg") == 2
+    pages = sorted({p for tag, p in local_references(index) if tag == "a" and p.suffix == ".html"})
+    assert len(pages) == 5  # one per result JSON (2 val, 3 test), from the table and the run's list
+    for page in [index, *pages]:
+        for tag, target in local_references(page):
+            assert target.is_file(), f"{page} references {target}, which does not exist"
+            if tag == "img":
+                with Image.open(target) as im:
+                    im.verify()  # a whole image file, not a cut-off one
+    model = next(p for p in pages if "-test-model-" in p.name)
+    assert len([t for tag, t in local_references(model) if tag == "img"]) >= 4  # keypoints, pick, place, GIF
+    assert "<img" in _headless(model, tmp_path / "profile", "--dump-dom").stdout
+    for page, shot in ((index, tmp_path / "index.png"), (model, tmp_path / "episodes.png")):
+        _headless(page, tmp_path / "profile", f"--screenshot={shot}", "--window-size=1200,1600", "--hide-scrollbars")
+        with Image.open(shot) as im:
+            assert im.size == (1200, 1600) and len(set(im.convert("L").getdata())) > 10, f"{shot} is blank"
+    print(f"screenshots: {tmp_path / 'index.png'}, {tmp_path / 'episodes.png'}")
 
 
 def test_bad_inputs_give_clear_errors(tmp_path):

@@ -63,3 +63,76 @@ def test_too_few_demos_is_a_clear_error(data_dir, tmp_path):
     c.n_demos = 50
     with pytest.raises(DatasetError, match="2 episodes, 50 requested"):
         train(c)
+
+
+def _cfg_val(data_dir, run_dir, n_val_demos):
+    c = cfg(data_dir, run_dir, 2)
+    c.val_every, c.n_val_demos = 2, n_val_demos
+    return c
+
+
+def test_zero_val_demos_turns_validation_off(data_dir, tmp_path, capsys):
+    import json
+
+    train(_cfg_val(data_dir, tmp_path / "r", 0))  # data_dir has no val split: it must not be read
+    assert "validation off (n_val_demos=0)" in capsys.readouterr().out
+    rows = [json.loads(line) for line in (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows] == [1, 2] and not any("val/total" in r for r in rows)
+
+
+def test_missing_val_split_names_the_split_and_the_setting(data_dir, tmp_path):
+    from cliport6d.data.dataset import DatasetError
+
+    with pytest.raises(DatasetError, match=r"n_val_demos=1 .*val split: .*-val: 0 episodes.* set n_val_demos=0"):
+        train(_cfg_val(data_dir, tmp_path / "r", 1))
+
+
+def _event_steps(run_dir):
+    """Per TensorBoard event file (in write order: the names start with the time): the steps of its
+    train/loss scalars and the step of its purge marker (a SessionLog START event; None if none)."""
+    from tensorboard.backend.event_processing.event_file_loader import EventFileLoader
+
+    out = []
+    for f in sorted((run_dir / "tb").glob("events.out.tfevents.*")):
+        events = list(EventFileLoader(str(f)).Load())
+        purge = next((e.step for e in events if e.HasField("session_log") and e.session_log.status == 1), None)
+        out.append(([e.step for e in events for v in e.summary.value if v.tag == "train/loss"], purge))
+    return out
+
+
+def test_resume_after_a_kill_drops_the_rows_logged_after_the_checkpoint(data_dir, tmp_path, monkeypatch):
+    """Killed after logging step 3 (the last checkpoint is step 2) and cut off while appending a
+    row: resuming logs steps 3 and 4 again, so metrics.jsonl must hold each step once, parse, and
+    TensorBoard must be told to hide the killed run's events from step 3 on."""
+    import json
+
+    import cliport6d.train as train_module
+    from cliport6d.curves import read_metrics
+
+    append = train_module._append_jsonl
+
+    def append_then_die(path, row):
+        append(path, row)
+        if row["step"] == 3:
+            with open(path, "a") as f:
+                f.write('{"step": 4, "elapsed_s": 1')  # the kill cut this row short
+            raise KeyboardInterrupt
+
+    run = tmp_path / "r"
+    monkeypatch.setattr(train_module, "_append_jsonl", append_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        train(cfg(data_dir, run, 4))
+    monkeypatch.undo()
+    assert weights(run)[1]["step"] == 2
+    train(cfg(data_dir, run, 4, resume=True))
+    steps = [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [1, 2, 3, 4]
+    assert [r["step"] for r in read_metrics(run)[0]] == [1, 2, 3, 4]
+    assert not list(run.glob(".*tmp"))  # rewritten through a temporary file, renamed
+    # The resumed process's event file (the killed one's may lack its unflushed tail) starts with
+    # a purge at step 3, so TensorBoard shows each step once.
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    assert _event_steps(run)[-1] == ([3, 4], 3)
+    shown = EventAccumulator(str(run / "tb")).Reload().Scalars("train/loss")
+    assert [e.step for e in shown] == [1, 2, 3, 4]

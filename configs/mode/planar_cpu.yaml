@@ -1,5 +1,5 @@
 # Planar mode at a CPU-sized grid: CLIPort's workspace at half the resolution (160 x 80 cells of
-# 6.25 mm) and 12 rotations (30 deg) instead of 36, for the README's learning experiment on a
+# 6.25 mm) and 12 rotations (30 deg) instead of 36, for the learning experiments (docs/experiments.md) on a
 # 2-core machine.
 defaults:
   - planar

@@ -2,7 +2,7 @@
 # embedding fused (FiLM) into the map entering each decoder stage, as CLIPort's semantic decoder
 # fuses language; no CLIP tower (offline its weights are random: most of cliport_cpu's compute for
 # no semantics). Widths, crop and norm were chosen by benchmarks/bench_train.py and the learning
-# experiments (README "Training on 2 CPU cores").
+# experiments (docs/models.md, docs/benchmarks.md).
 defaults:
   - transporter
   - _self_

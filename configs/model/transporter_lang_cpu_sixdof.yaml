@@ -2,7 +2,8 @@
 # predecessor (a drawer is pulled 14 cm, 25 cells of sixdof_cpu), and the transport can only place
 # a keypoint relative to structure its query crop sees, so the crop is 64 cells (36 cm) instead of
 # 32. To keep that affordable the query network runs once on an unrotated crop and its kernels are
-# rotated (query_rotation: features; 1.5x faster than rotating a 32-cell input crop 12 times).
+# rotated (query_rotation: features): a training step then costs no more than with a 32-cell crop
+# rotated 12 times at the input (benchmarks/bench_train.py).
 # z is regressed above the table, not as an offset from the heightmap at the cell: at a cabinet's
 # front a cell's error moves the heightmap by the cabinet's height.
 defaults:

@@ -5,8 +5,8 @@
 # experiment (steps=100000, stopped at STEPS). Every checkpoint is scored on 10 val episodes, the
 # best on 50 test episodes; then report.md. Demos are made if DATA lacks them.
 #   ./scripts/experiments/compare.sh KEY A B [OUT_DIR] [STEPS] [DATA]
-#   ./scripts/experiments/compare.sh model.transport.query_rotation input features   # README: query rotation
-#   ./scripts/experiments/compare.sh optim.moments fp32 int8                         # README: 8-bit moments
+#   ./scripts/experiments/compare.sh model.transport.query_rotation input features   # docs/experiments.md: query rotation
+#   ./scripts/experiments/compare.sh optim.moments fp32 int8                         # docs/experiments.md: 8-bit moments
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 [ $# -ge 3 ] || { sed -n 2,9p "$0" >&2; exit 2; }
 KEY=$1 A=$2 B=$3

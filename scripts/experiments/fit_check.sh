@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# The fit check (README "Fit check"): can the learning chain succeed at all? For each task, train
-# the CPU model (transporter_lang_cpu; transporter_lang_cpu_sixdof in 6-DoF) on 10 demos and
-# evaluate the last checkpoint on THOSE SAME 10 training seeds (eval demo_seeds=: the seeds the
-# demo files were made from), then diagnose it on the demo files (per-keypoint label errors and
-# which keypoint's execution fails). Run it on an idle machine.
+# The fit check (README and docs/experiments.md, "Fit check"): can the learning chain succeed at
+# all? For each task, train the CPU model (transporter_lang_cpu; transporter_lang_cpu_sixdof in
+# 6-DoF) on 10 demos and evaluate the last checkpoint on THOSE SAME 10 training seeds (eval
+# demo_seeds=: the seeds the demo files were made from), then diagnose it on the demo files
+# (per-keypoint label errors and which keypoint's execution fails). Run it on an idle machine.
 #   ./scripts/experiments/fit_check.sh [OUT] [PLANAR_STEPS] [SIXDOF_STEPS]
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/fit-check}"

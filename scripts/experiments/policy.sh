@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One learning experiment on a 2-core CPU (README "Policies trained on 2 CPU cores"): demos, one
+# One learning experiment on a 2-core CPU (docs/experiments.md, "Policies trained on 2 CPU cores"): demos, one
 # training run at batch 8 for STEPS steps (stopped at 60 minutes whatever happens), every checkpoint
 # on 20 val episodes, the best on 50 test episodes beside the random agent and the oracle, then
 # report.md and the learning curves. Run it on an idle machine. The model is MODEL, by default

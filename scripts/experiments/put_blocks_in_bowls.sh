@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's learning experiment: put-blocks-in-bowls-seen-colors with 10 and 100 demos at the
+# The cliport_cpu learning experiment (docs/experiments.md): put-blocks-in-bowls-seen-colors with 10 and 100 demos at the
 # CPU-sized config (mode=planar_cpu: 160 x 80 cells of 6.25 mm, 12 rotations; model=cliport_cpu:
 # random frozen CLIP RN50, MiniLM sentences, 1/4 trainable width). The two demo counts run side by
 # side, one CPU thread each (on 2 cores that is more samples per second in total than running them

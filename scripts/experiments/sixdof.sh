@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The README's 6-DoF learning experiment: one model per task on pour-water-color-seen-colors and
+# The cliport_cpu 6-DoF learning experiment (docs/experiments.md): one model per task on pour-water-color-seen-colors and
 # open-drawer, 100 demos each, at the CPU-sized config (mode=sixdof_cpu: 160 x 128 cells of
 # 5.625 mm, 12 yaw and 24 roll / pitch bins, up to 8 keypoints; model=cliport_cpu). The two tasks
 # train side by side, one CPU thread each, for STEPS steps at batch 1 (a step budget rather than a

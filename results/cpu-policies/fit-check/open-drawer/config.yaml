@@ -15,7 +15,7 @@ mode:
   roll_pitch_bins: 24
   approach: 0.0
 model:
-  name: transporter_lang_cpu
+  name: transporter_lang_cpu_sixdof
   init_seed: 0
   precision: fp32
   streams:
@@ -39,15 +39,16 @@ model:
     attention: add
     transport: concat
   n_rotations: null
-  crop_size: 32
+  crop_size: 64
   transport:
     kernel_dim: 3
     correlation: fft
-    query_rotation: input
+    query_rotation: features
     query_microbatch: null
   heads:
     pick_yaw: true
     z: true
+    z_from: table
     roll_pitch: true
     roll_pitch_bins: null
     gripper: true
@@ -76,7 +77,7 @@ task: open-drawer
 n_demos: 10
 n_val_demos: 5
 data_dir: /work/exp/data
-run_dir: /work/exp/fit-od2
+run_dir: /work/exp/fit6/od
 steps: 600
 augment: true
 seed: 0
@@ -84,10 +85,10 @@ resume: false
 stop_at: null
 time_limit_min: null
 log_every: 10
-val_every: 300
-save_every: 300
+val_every: 200
+save_every: 200
 device: auto
-threads: 1
+threads: 2
 optim:
   weight_decay: 0.0
   grad_clip: null

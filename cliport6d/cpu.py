@@ -1,0 +1,42 @@
+"""Process settings for training and evaluation on the CPU: torch's thread count and the allocator.
+
+glibc's malloc serves blocks above its mmap threshold (at most 32 MB by default) with fresh
+``mmap``s and returns freed heap tops to the kernel, so every training step's large tensors (the
+transport volumes, FFT buffers, activations) come back as zero-filled pages: measured with
+``benchmarks/bench_train.py``-style steps of ``transporter_lang_cpu_sixdof`` in 6-DoF mode, a third
+of the process's CPU time was the kernel's, and keeping freed memory for reuse made a step 1.3x
+faster (docs/benchmarks.md). The cost is that the process holds its peak memory until it exits.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+
+# mallopt(3) parameters (C ints) and the values used: blocks up to 1 GiB from the heap, up to 2 GiB
+# of freed heap top kept instead of trimmed back to the kernel, 1 GiB of padding per heap growth.
+_M_TRIM_THRESHOLD, _M_TOP_PAD, _M_MMAP_THRESHOLD = -1, -2, -3
+_SETTINGS = ((_M_MMAP_THRESHOLD, 1 << 30), (_M_TRIM_THRESHOLD, 2**31 - 1), (_M_TOP_PAD, 1 << 30))
+
+
+def keep_freed_memory() -> bool:
+    """Set glibc malloc to reuse freed memory (module docstring); False where the C library is not
+    glibc (the settings are an optimisation, nothing depends on them)."""
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError, TypeError):
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    return all(mallopt(param, value) == 1 for param, value in _SETTINGS)
+
+
+def configure(threads: int | None) -> None:
+    """For an entry point on the CPU: ``threads`` torch threads (None: torch's default) and the
+    allocator settings of :func:`keep_freed_memory`."""
+    if threads is not None:
+        import torch  # here, so that importing this module stays cheap
+
+        torch.set_num_threads(int(threads))
+    keep_freed_memory()
