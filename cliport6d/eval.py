@@ -30,8 +30,9 @@ from cliport6d.task import episode_seed, expand_tasks, make_task
 from cliport6d.train import checkpoint_dir
 
 
-def resolve_checkpoints(which: str, run_dir: Path, tasks: list[str], split: str) -> list[Path]:
-    """``last`` | ``best`` | ``all`` | a path -> checkpoint files (clear errors when absent)."""
+def resolve_checkpoints(which: str, run_dir: Path, tasks: list[str], split: str, best_by: str) -> list[Path]:
+    """``last`` | ``best`` (ranked by ``best_by``) | ``all`` | a path -> checkpoint files (clear
+    errors when absent)."""
     ckdir = checkpoint_dir(run_dir)
     if which == "all":
         found = sorted(ckdir.glob("step*.pt"))
@@ -41,7 +42,7 @@ def resolve_checkpoints(which: str, run_dir: Path, tasks: list[str], split: str)
     if which == "last":
         return [_existing(ckdir / "last.pt")]
     if which == "best":
-        return [best_checkpoint(run_dir, tasks)]
+        return [best_checkpoint(run_dir, tasks, best_by)]
     return [_existing(Path(which))]
 
 
@@ -51,13 +52,20 @@ def _existing(p: Path) -> Path:
     return p
 
 
-def best_checkpoint(run_dir: Path, tasks: list[str]) -> Path:
-    """The checkpoint with the highest mean val score over ``tasks`` (later step wins ties)."""
+BEST_BY = {"score": "mean_score", "success": "success_rate"}
+
+
+def best_checkpoint(run_dir: Path, tasks: list[str], by: str) -> Path:
+    """The checkpoint with the highest mean val score (``by="score"``, CLIPort's protocol) or val
+    success rate (``"success"``: for a target stated as a success rate, where partial credit can
+    rank a checkpoint that seldom finishes first) over ``tasks``; the later step wins ties."""
+    if by not in BEST_BY:
+        raise ValueError(f"unknown best_by {by!r}; expected one of {list(BEST_BY)}")
     scores: dict[str, list[float]] = collections.defaultdict(list)
     for f in (run_dir / "results").glob("*-val-*.json"):
         r = json.loads(f.read_text())
         if r["task"] in tasks and r["agent"] == "model" and not r["privileged"]:
-            scores[r["checkpoint"]].append(r["summary"]["mean_score"])
+            scores[r["checkpoint"]].append(r["summary"][BEST_BY[by]])
     complete = {c: np.mean(v) for c, v in scores.items() if len(v) == len(tasks)}
     if not complete:
         raise CheckpointError(f"no val results for {tasks} in {run_dir / 'results'}; run scripts/eval.py split=val checkpoint=all first")
@@ -93,7 +101,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     mode = OmegaConf.to_container(cfg.mode, resolve=True)
     if cfg.agent == "model":
         # The eval's mode must be the one the model was trained with (an error names the difference).
-        agents = [(p, load_checkpoint(p, mode_cfg=mode)) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split)]
+        agents = [(p, load_checkpoint(p, mode_cfg=mode)) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split, str(cfg.best_by))]
     elif cfg.agent in ("random", "oracle", "oracle_labels"):
         agents = [(None, None)]
     else:

@@ -9,6 +9,7 @@ task: put-blocks-in-bowls-seen-colors
 split: test
 agent: model          # model | random | oracle | oracle_labels (the oracle rounded to the mode's labels)
 checkpoint: best      # best (highest val score) | all | last | /path/to/checkpoint.pt
+best_by: score        # checkpoint=best ranks val results by: score (mean, CLIPort) | success (success rate)
 n_episodes: 100
 demo_seeds: null      # DATA_DIR: evaluate on the seeds of the demos there (split=train: the fit check)
 run_dir: runs/${agent}

@@ -71,3 +71,23 @@ def test_episode_seeds_from_demo_files(tmp_path):
     assert episode_seeds(TASK, "train", 3, str(tmp_path)) == [0, 1, 3]
     with pytest.raises(FileNotFoundError, match="4 demonstrations, n_episodes=5"):
         episode_seeds(TASK, "train", 5, str(tmp_path))
+
+
+def test_best_checkpoint_by_score_or_success(tmp_path):
+    """checkpoint=best ranks val results by mean score (CLIPort) or, with best_by=success, by
+    success rate: a checkpoint with partial credit but few successes wins only the first."""
+    from cliport6d.eval import best_checkpoint
+    from cliport6d.train import checkpoint_dir
+
+    (tmp_path / "results").mkdir()
+    checkpoint_dir(tmp_path).mkdir(parents=True)
+    for step, score, success in ((300, 77.2, 0.55), (600, 60.2, 0.60), (1169, 70.0, 0.70)):
+        name = f"step{step:07d}.pt"
+        (checkpoint_dir(tmp_path) / name).write_bytes(b"")
+        (tmp_path / "results" / f"open-drawer-val-model-n100-{name}.json").write_text(json.dumps({
+            "task": "open-drawer", "agent": "model", "privileged": False, "checkpoint": name,
+            "summary": {"mean_score": score, "success_rate": success}}))
+    assert best_checkpoint(tmp_path, ["open-drawer"], "score").name == "step0000300.pt"
+    assert best_checkpoint(tmp_path, ["open-drawer"], "success").name == "step0001169.pt"
+    with pytest.raises(ValueError, match="best_by"):
+        best_checkpoint(tmp_path, ["open-drawer"], "reward")
