@@ -25,7 +25,7 @@ from typing import Iterable
 from urllib.parse import quote
 
 from cliport6d.curves import read_metrics
-from cliport6d.io import episode_viz_dir, write_text_atomic
+from cliport6d.io import episode_viz_dir, safe_name, write_text_atomic
 from cliport6d.report import ResultsTable, cell_text, load_results, results_table, row_name
 
 _STYLE = """
@@ -216,7 +216,7 @@ def _slugs(results: list[dict]) -> dict[str, str]:
     out: dict[str, str] = {}
     taken: set[str] = set()
     for r in sorted(results, key=lambda r: r["_file"]):
-        base = re.sub(r"[^A-Za-z0-9_.+-]", "_", Path(r["_file"]).name.removesuffix(".json"))
+        base = safe_name(Path(r["_file"]).name.removesuffix(".json"))
         slug, k = base, 1
         while slug in taken:
             k += 1

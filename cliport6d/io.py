@@ -34,10 +34,16 @@ def write_json_atomic(path: str | Path, obj: Any, indent: int = 1) -> Path:
     return write_text_atomic(path, json.dumps(obj, indent=indent, sort_keys=False) + "\n")
 
 
+def safe_name(text: str) -> str:
+    """``text`` with every character outside ``[A-Za-z0-9_.+-]`` replaced by ``_`` (a file name or
+    URL part that needs no quoting)."""
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", text)
+
+
 def result_name(task: str, split: str, agent: str, n_demos: int | None, checkpoint: str) -> str:
     """The result JSON's file name for one (task, split, agent, n_demos, checkpoint file name)."""
     tag = f"n{n_demos}" if n_demos is not None else "n-"
-    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{task}-{split}-{agent}-{tag}-{checkpoint}") + ".json"
+    return safe_name(f"{task}-{split}-{agent}-{tag}-{checkpoint}") + ".json"
 
 
 def episode_viz_dir(result_file: str | Path, episode: int) -> Path:

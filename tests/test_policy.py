@@ -6,9 +6,9 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
-from omegaconf import OmegaConf
-
 import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence, pick_place
 from cliport6d.data.labels import LabelSpec, encode
@@ -18,17 +18,16 @@ from cliport6d.perception import TopDown
 from cliport6d.policy import ModelPolicy, OraclePolicy, PlanarPrimitive, RandomPolicy
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-MODE = {**OmegaConf.to_container(OmegaConf.load(CONFIGS / "mode" / "planar.yaml")),
-        **OmegaConf.to_container(OmegaConf.load(CONFIGS / "mode" / "planar_tiny.yaml"))}
-MODE.pop("defaults", None)
-SPEC = LabelSpec.from_config(MODE)
 
 
 def mode_config(name: str) -> dict:
-    """``configs/mode/<name>.yaml`` over its base (one level of defaults, as the modes have)."""
-    cfg = OmegaConf.to_container(OmegaConf.load(CONFIGS / "mode" / f"{name}.yaml"))
-    base = [d for d in cfg.pop("defaults", []) if d != "_self_"]
-    return {**(mode_config(base[0]) if base else {}), **cfg}
+    """``configs/mode/<name>.yaml`` as Hydra resolves it (defaults merged)."""
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=[f"mode={name}"]).mode, resolve=True)
+
+
+MODE = mode_config("planar_tiny")
+SPEC = LabelSpec.from_config(MODE)
 
 
 def scene() -> TopDown:
