@@ -1,4 +1,5 @@
-"""Process settings for training and evaluation on the CPU: torch's thread count and the allocator.
+"""Process settings for training and evaluation on the CPU: torch's thread count, subnormal floats
+flushed to zero (:func:`configure`) and the allocator.
 
 glibc's malloc serves blocks above its mmap threshold (at most 32 MB by default) with fresh
 ``mmap``s and returns freed heap tops to the kernel, so every training step's large tensors (the
@@ -32,11 +33,24 @@ def keep_freed_memory() -> bool:
     return all(mallopt(param, value) == 1 for param, value in _SETTINGS)
 
 
-def configure(threads: int | None) -> None:
-    """For an entry point on the CPU: ``threads`` torch threads (None: torch's default) and the
-    allocator settings of :func:`keep_freed_memory`."""
-    if threads is not None:
-        import torch  # here, so that importing this module stays cheap
+def configure(threads: int | None, flush_denormal: bool = True) -> None:
+    """For an entry point on the CPU: subnormal floats flushed to zero (``flush_denormal``),
+    ``threads`` torch threads (None: torch's default) and the allocator settings of
+    :func:`keep_freed_memory`.
 
+    Why flush: x86 CPUs compute with subnormal floats (|x| < 1.2e-38) through a slow microcode
+    path, and training makes them: AdamW's first moment of a weight whose gradient stays zero
+    decays by 0.9 a step into that range (5% of a CPU model's values after 1000 steps), and a
+    sharpened softmax can underflow into it. Without flushing, a long run's steps grew slower and
+    slower; a trained checkpoint's step was 1.55x faster with it (benchmarks/bench_denormal.py,
+    docs/benchmarks.md). The mode is a per-thread CPU flag that
+    threads inherit when they are created, so it must be set before torch's first parallel
+    operation starts its OpenMP workers: call this first thing in the process.
+    """
+    import torch  # here, so that importing this module stays cheap
+
+    if flush_denormal:
+        torch.set_flush_denormal(True)
+    if threads is not None:
         torch.set_num_threads(int(threads))
     keep_freed_memory()

@@ -4,10 +4,11 @@ steps and against minutes of training (``metrics.jsonl``'s ``elapsed_s``), as on
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
+
+from cliport6d.io import atomic_path
 
 
 def read_metrics(run_dir: str | Path) -> tuple[list[dict], list[dict]]:
@@ -100,9 +101,7 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, title: str | No
     fig.suptitle(title or run.name)
     fig.tight_layout()
     path = Path(out) if out is not None else run / "learning_curves.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=100)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path

@@ -2,7 +2,8 @@
 
 Observe -> fuse -> predict keypoints -> execute with the oracle's executor, on a split's seeds.
 Score per episode = final partial credit x 100 (CLIPort's 0-100 scale). One JSON per
-(task, split, agent, n_demos, checkpoint) goes to ``<run_dir>/results/``.
+(task, split, agent, n_demos, checkpoint) goes to ``<run_dir>/results/``; the seconds each
+episode took, to ``<run_dir>/results/timing/`` (:func:`cliport6d.io.timing_file`).
 
 CLIPort's protocol: ``split=val checkpoint=all`` scores every saved checkpoint, then
 ``split=test checkpoint=best`` evaluates the checkpoint with the best mean val score.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import collections
 import json
 import shutil
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +23,7 @@ from tqdm import tqdm
 
 from cliport6d import cpu
 from cliport6d.data.labels import LabelSpec
-from cliport6d.io import episode_viz_dir, result_name, write_json_atomic, write_text_atomic
+from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
 from cliport6d.models import CheckpointError, load_checkpoint
 from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
 from cliport6d.rollout import run_episode
@@ -123,11 +125,14 @@ def evaluate(cfg: DictConfig) -> list[Path]:
             ck_name = ckpt_path.name if ckpt_path is not None else "-"
             n_demos = ck.extra.get("n_demos") if ck is not None else None
             result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
-            episodes = []
+            episodes, seconds = [], []
             seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
+            n_recorded = min(len(seeds), int(cfg.viz_episodes)) if cfg.save_viz or cfg.save_video else 0
             for i, seed in enumerate(tqdm(seeds, desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")):
-                record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if (cfg.save_viz or cfg.save_video) and i < int(cfg.viz_episodes) else None
+                record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if i < n_recorded else None
+                start = time.perf_counter()
                 res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and cfg.save_video)
+                seconds.append(time.perf_counter() - start)
                 if record is not None:
                     record.finish(res, env)
                 reasons = res.failures
@@ -151,9 +156,13 @@ def evaluate(cfg: DictConfig) -> list[Path]:
                       "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
                       "summary": summary, "episodes": episodes, "config": OmegaConf.to_container(cfg, resolve=True)}
             path = write_json_atomic(result_file, result)
+            write_json_atomic(timing_file(result_file), {
+                "result": result_file.name, "threads": torch.get_num_threads(), "recorded_episodes": n_recorded,
+                "mean_s": float(np.mean(seconds)), "median_s": float(np.median(seconds)), "max_s": float(np.max(seconds)),
+                "seconds": [round(t, 3) for t in seconds]})
             written.append(path)
             print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
-                  f"success {summary['success_rate']:.2f} -> {path}")
+                  f"success {summary['success_rate']:.2f}, {np.mean(seconds):.1f} s per episode -> {path}")
     return written
 
 

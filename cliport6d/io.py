@@ -1,32 +1,42 @@
-"""Writing result files so a crash never leaves a half-written one under the final name, and the
-names evaluation gives its result files and picture folders (the HTML browser reads them back)."""
+"""Writing files so a crash never leaves a half-written one under the final name (results,
+checkpoints, episodes, pictures), and the names evaluation gives its result files and picture
+folders (the HTML browser reads them back)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 
-def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path``, then rename it over ``path``; returns ``path``.
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path to write ``path``'s new contents to; renamed over ``path`` when the block
+    ends normally, removed when it raises (``path`` keeps its old contents).
 
     The temporary file is in the same folder (``os.replace`` is atomic only within one file system)
-    and hidden, ending in ``.tmp`` (readers that glob ``*.json`` skip it). If writing raises, it is
-    removed and ``path`` keeps its old contents; a killed process leaves at most that hidden file.
+    and hidden, ending in ``.tmp`` (readers that glob ``*.json`` or ``*.h5`` skip it); a killed
+    process leaves at most that hidden file. Writers that choose a format by the file name
+    (matplotlib) must be told the format.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        tmp.write_text(text)
+        yield tmp
         os.replace(tmp, path)
-    except BaseException:
+    finally:
         tmp.unlink(missing_ok=True)
-        raise
-    return path
+
+
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through :func:`atomic_path`; returns ``path``."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+    return Path(path)
 
 
 def write_json_atomic(path: str | Path, obj: Any, indent: int = 1) -> Path:
@@ -44,6 +54,14 @@ def result_name(task: str, split: str, agent: str, n_demos: int | None, checkpoi
     """The result JSON's file name for one (task, split, agent, n_demos, checkpoint file name)."""
     tag = f"n{n_demos}" if n_demos is not None else "n-"
     return safe_name(f"{task}-{split}-{agent}-{tag}-{checkpoint}") + ".json"
+
+
+def timing_file(result_file: str | Path) -> Path:
+    """Where evaluation puts the wall-clock seconds of each episode of ``result_file``:
+    ``<results>/timing/<result file name>``. Timings differ from run to run, so they stay out of
+    the result JSON (which a re-run writes again byte for byte)."""
+    result_file = Path(result_file)
+    return result_file.parent / "timing" / result_file.name
 
 
 def episode_viz_dir(result_file: str | Path, episode: int) -> Path:

@@ -8,6 +8,7 @@ The HTML browser (:mod:`cliport6d.browser`) shows the same table, built by :func
 
 from __future__ import annotations
 
+import collections
 import csv
 import io
 import json
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-from cliport6d.io import write_text_atomic
+from cliport6d.io import timing_file, write_text_atomic
 
 Column = tuple[str, int | None]  # (task, n_demos); n_demos None: a baseline's only column
 
@@ -44,12 +45,14 @@ def row_name(r: dict) -> str:
 
 @dataclass
 class ResultsTable:
-    """The report's table: ``cells[(row, column)]`` is the result JSON (a dict) shown there."""
+    """The report's table: ``cells[(row, column)]`` is the result JSON (a dict) shown there;
+    ``hidden[(row, column)]`` the cell's other results (earlier steps of the same run)."""
 
     split: str
     columns: list[Column]
     rows: list[str]
     cells: dict[tuple[str, Column], dict]
+    hidden: dict[tuple[str, Column], list[dict]]
 
     def header(self) -> list[str]:
         """Column titles, e.g. ``put-blocks-in-bowls-seen-colors (10 demos)``."""
@@ -63,19 +66,43 @@ def cell_text(r: dict) -> str:
 
 
 def results_table(results: list[dict], split: str) -> ResultsTable:
-    """Arrange ``results`` (of one split) into rows and columns; a cell holds the latest step."""
+    """Arrange ``results`` (of one split) into rows and columns; a cell shows its latest step."""
     cols = sorted({(r["task"], r["n_demos"]) for r in results}, key=lambda c: (c[0], -1 if c[1] is None else c[1]))
     rows = sorted({row_name(r) for r in results}, key=lambda n: (n.startswith(("random", "oracle")), n))
-    cell: dict[tuple[str, Column], dict] = {}
+    found: dict[tuple[str, Column], list[dict]] = collections.defaultdict(list)
     for r in results:
         for c in cols:
             # baselines (no demos) fill every demo-count column of their task
             if r["task"] == c[0] and (r["n_demos"] == c[1] or r["n_demos"] is None):
-                key = (row_name(r), c)
-                if key not in cell or (r.get("step") or 0) > (cell[key].get("step") or 0):
-                    cell[key] = r
+                found[(row_name(r), c)].append(r)
     cols = [c for c in cols if c[1] is not None] or cols
-    return ResultsTable(split, cols, rows, cell)
+    cell, hidden = {}, {}
+    for key, rs in found.items():
+        cell[key] = max(rs, key=lambda r: r.get("step") or 0)  # the first found of the latest step
+        if len(rs) > 1:
+            hidden[key] = [r for r in rs if r is not cell[key]]
+    return ResultsTable(split, cols, rows, cell, hidden)
+
+
+def timing_section(table: ResultsTable) -> list[str]:
+    """Markdown lines: wall-clock seconds per episode of each cell's result (read from its
+    :func:`~cliport6d.io.timing_file`), or no lines when none has one."""
+    lines = []
+    for name in table.rows:
+        for c in table.columns:
+            r = table.cells.get((name, c))
+            t = timing_file(r["_file"]) if r is not None else None
+            if t is None or not t.is_file():
+                continue
+            t = json.loads(t.read_text())
+            column = dict(zip(table.columns, table.header()))[c]
+            lines.append(f"| {name} | {column} | {len(t['seconds'])} | {t['mean_s']:.1f} | {t['median_s']:.1f} | "
+                         f"{t['max_s']:.1f} | {t['threads']} |")
+    if not lines:
+        return []
+    return ["", "Seconds per episode (wall clock on the evaluating machine: observation, fusion, the policy, "
+            "planning and execution; episodes that saved pictures included):", "",
+            "| agent | column | episodes | mean s | median s | max s | threads |", "|---|---|---|---|---|---|---|", *lines]
 
 
 def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test") -> Path:
@@ -104,6 +131,12 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
             csv_rows.append([name, c[0], c[1], f"{s['mean_score']:.2f}", f"{s['ci95']:.2f}", f"{s['success_rate']:.3f}",
                              s["n_episodes"], r["checkpoint"], r["_file"]])
         md.append(f"| {name} | " + " | ".join(cells) + " |")
+    for name in table.rows:
+        for c, title in zip(table.columns, table.header()):
+            if rs := table.hidden.get((name, c)):
+                md += ["", f"{name}, {title}: the cell shows step {table.cells[(name, c)].get('step')}; also evaluated: "
+                       + "; ".join(f"step {r.get('step')}: {cell_text(r)}" for r in rs) + "."]
+    md += timing_section(table)
     md += ["", "Episodes per cell: " + ", ".join(sorted({str(r['summary']['n_episodes']) for r in results})) + ".",
            "Sources: " + ", ".join(sorted({str(Path(r['_file']).parent) for r in results})) + "."]
     buf = io.StringIO()

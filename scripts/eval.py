@@ -4,7 +4,8 @@
     .venv/bin/python scripts/eval.py task=... split=test checkpoint=best n_episodes=100 run_dir=RUN [save_viz=true save_video=true]
     .venv/bin/python scripts/eval.py task=... split=test agent=random|oracle run_dir=RUN     # baselines
 
-Writes one JSON per (task, split, agent, n_demos, checkpoint) to RUN/results/.
+Writes one JSON per (task, split, agent, n_demos, checkpoint) to RUN/results/, and its episodes'
+wall-clock seconds to RUN/results/timing/.
 """
 
 from __future__ import annotations
@@ -19,8 +20,7 @@ from cliport6d.sim.cameras import CONFIG_DIR
 def main(cfg: DictConfig) -> None:
     from cliport6d.eval import evaluate
 
-    for p in evaluate(cfg):
-        print(p)
+    evaluate(cfg)  # prints each result's summary and path
 
 
 if __name__ == "__main__":

@@ -72,6 +72,9 @@ def test_demos_train_eval_report(tiny_run, tmp_path):
         assert 0 <= s["mean_score"] <= 100 and s["n_episodes"] == 1 and "config" in r
     oracle = next(r for r in test if r["agent"] == "oracle")
     assert oracle["summary"]["mean_score"] == pytest.approx(100) and oracle["privileged"]
+    for name in results:  # every result has its episodes' wall-clock seconds beside it
+        timing = json.loads((runs / "results" / "timing" / name).read_text())
+        assert timing["result"] == name and len(timing["seconds"]) == 1 and 0 < timing["mean_s"] < 900
     viz = next((runs / "results" / "viz").iterdir()) / "episode000"
     assert (viz / "step00_pick_heatmap.png").is_file() and (viz / "step00_place1_heatmap.png").is_file()
     assert (viz / "rollout.gif").is_file()
@@ -84,6 +87,7 @@ def test_demos_train_eval_report(tiny_run, tmp_path):
     md = (out / "report.md").read_text()
     assert "cliport" in md or "tiny" in md
     assert "random" in md and "oracle (privileged)" in md
+    assert "| oracle (privileged) | put-blocks-in-bowls-seen-colors | 1 |" in md  # its seconds per episode
     assert len((out / "report.csv").read_text().splitlines()) == 4
     assert f"browser: {(out / 'index.html').resolve()}" in p.stdout
 

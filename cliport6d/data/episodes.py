@@ -17,7 +17,6 @@ episode under the final name. :func:`read_episode` validates and names the file 
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -27,6 +26,7 @@ import numpy as np
 
 import cliport6d
 from cliport6d.data.labels import LabelSpec
+from cliport6d.io import atomic_path
 from cliport6d.perception import TopDown
 
 FORMAT = "cliport6d-episode"
@@ -72,32 +72,25 @@ def write_episode(path: str | Path, *, task: str, split: str, seed: int, label_s
     """Write one episode atomically. Each step dict holds ``topdown`` (TopDown), ``instruction``,
     ``reward``, ``keypoints`` (labels.encode output) and optionally ``views`` {camera: {rgb, depth, seg}}."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     comp = dict(compression="gzip", compression_opts=4)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, task=task, split=split, seed=int(seed),
-                           package_version=cliport6d.__version__, label_spec=json.dumps(label_spec.to_dict()),
-                           config=json.dumps(config, default=str), episode_info=json.dumps(info, default=str),
-                           n_steps=len(steps), reward=float(reward), success=bool(reward >= 1 - 1e-6))
-            for t, s in enumerate(steps):
-                g = f.create_group(f"steps/{t}")
-                td: TopDown = s["topdown"]
-                g.create_dataset("color", data=td.color, **comp)
-                g.create_dataset("height", data=td.height, **comp)
-                g.create_dataset("valid", data=td.valid, **comp)
-                g.attrs["instruction"] = s["instruction"]
-                g.attrs["reward"] = float(s["reward"])
-                for k in KEYPOINT_FIELDS:
-                    g.create_dataset(f"keypoints/{k}", data=np.asarray(s["keypoints"][k]))
-                for cam, imgs in (s.get("views") or {}).items():
-                    for k, v in imgs.items():
-                        g.create_dataset(f"views/{cam}/{k}", data=v, **comp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, task=task, split=split, seed=int(seed),
+                       package_version=cliport6d.__version__, label_spec=json.dumps(label_spec.to_dict()),
+                       config=json.dumps(config, default=str), episode_info=json.dumps(info, default=str),
+                       n_steps=len(steps), reward=float(reward), success=bool(reward >= 1 - 1e-6))
+        for t, s in enumerate(steps):
+            g = f.create_group(f"steps/{t}")
+            td: TopDown = s["topdown"]
+            g.create_dataset("color", data=td.color, **comp)
+            g.create_dataset("height", data=td.height, **comp)
+            g.create_dataset("valid", data=td.valid, **comp)
+            g.attrs["instruction"] = s["instruction"]
+            g.attrs["reward"] = float(s["reward"])
+            for k in KEYPOINT_FIELDS:
+                g.create_dataset(f"keypoints/{k}", data=np.asarray(s["keypoints"][k]))
+            for cam, imgs in (s.get("views") or {}).items():
+                for k, v in imgs.items():
+                    g.create_dataset(f"views/{cam}/{k}", data=v, **comp)
     return path
 
 

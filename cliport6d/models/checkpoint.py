@@ -10,13 +10,13 @@ Files are written to a temporary name and renamed, so a crash never leaves a hal
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
 
 import torch
 
+from cliport6d.io import atomic_path
 from cliport6d.models.cliport import CLIPort6D, build_model
 from cliport6d.models.config import MODE_KEYS, to_dict
 from cliport6d.models.errors import CheckpointError
@@ -48,7 +48,6 @@ def save_checkpoint(path: str | os.PathLike, model: CLIPort6D, extra: Mapping[st
                     include_frozen: bool = False) -> Path:
     """Write ``model`` (+ ``extra``, e.g. step or optimiser state) to ``path`` atomically."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     frozen = model.frozen_modules()
     state = model.state_dict()
     if not include_frozen:
@@ -62,14 +61,8 @@ def save_checkpoint(path: str | os.PathLike, model: CLIPort6D, extra: Mapping[st
         "includes_frozen": include_frozen,
         "extra": dict(extra or {}),
     }
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
     return path
 
 

@@ -4,11 +4,15 @@
 # 6-DoF) on 10 demos and evaluate the last checkpoint on THOSE SAME 10 training seeds (eval
 # demo_seeds=: the seeds the demo files were made from), then diagnose it on the demo files
 # (per-keypoint label errors and which keypoint's execution fails). Run it on an idle machine.
-#   ./scripts/experiments/fit_check.sh [OUT] [PLANAR_STEPS] [SIXDOF_STEPS]
+# TASKS (default: all three) picks some of the tasks.
+# Arguments after the third go to train.py.
+#   ./scripts/experiments/fit_check.sh [OUT] [PLANAR_STEPS] [SIXDOF_STEPS] [train.py overrides ...]
+#   e.g. TASKS="open-drawer pour-water-color-seen-colors" ./scripts/experiments/fit_check.sh OUT 600 1000 time_limit_min=40
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/fit-check}"
 PLANAR_STEPS="${2:-600}"
 SIXDOF_STEPS="${3:-600}"
+shift $(( $# < 3 ? $# : 3 ))
 mkdir -p "$OUT"
 
 fit() {  # TASK MODE MODEL STEPS [train.py overrides ...]
@@ -24,7 +28,11 @@ fit() {  # TASK MODE MODEL STEPS [train.py overrides ...]
   $PY scripts/diagnose.py task="$task" checkpoint="$run/checkpoints/last.pt" data_dir="$OUT/data" split=train n_demos=10 \
       out_dir="$run/diagnose" threads=2
 }
-fit put-blocks-in-bowls-seen-colors planar_cpu transporter_lang_cpu "$PLANAR_STEPS"
-fit open-drawer sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS"
-fit pour-water-color-seen-colors sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS"
+for TASK in ${TASKS:-put-blocks-in-bowls-seen-colors open-drawer pour-water-color-seen-colors}; do
+  case "$TASK" in
+    put-blocks-in-bowls-seen-colors) fit "$TASK" planar_cpu transporter_lang_cpu "$PLANAR_STEPS" "$@" ;;
+    open-drawer | pour-water-color-seen-colors) fit "$TASK" sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS" "$@" ;;
+    *) echo "fit_check.sh: no fit check for task '$TASK' (put-blocks-in-bowls-seen-colors, open-drawer, pour-water-color-seen-colors)" >&2; exit 2 ;;
+  esac
+done
 $PY scripts/report.py "$OUT" "$OUT"/*/results --split train

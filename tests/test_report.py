@@ -1,0 +1,38 @@
+"""The markdown report: a cell with several results of one run shows the latest step and names the
+others; seconds per episode come from the timing files evaluation writes beside its results."""
+
+from __future__ import annotations
+
+import json
+
+from cliport6d.io import result_name, timing_file, write_json_atomic
+from cliport6d.report import write_report
+
+TASK = "open-drawer"
+
+
+def _result(agent: str, step: int | None, score: float) -> dict:
+    model = agent == "model"
+    return {"task": TASK, "split": "test", "agent": agent, "model": "tiny" if model else agent,
+            "n_demos": 100 if model else None, "checkpoint": f"step{step:07d}.pt" if model else "-", "step": step,
+            "privileged": agent == "oracle",
+            "summary": {"n_episodes": 2, "mean_score": score, "ci95": 1.0, "success_rate": score / 100, "mean_steps": 1.0,
+                        "failure_reasons": {}},
+            "episodes": [], "config": {}}
+
+
+def test_report_names_hidden_steps_and_episode_seconds(tmp_path):
+    results = tmp_path / "results"
+    for agent, step, score in (("model", 300, 56.0), ("model", 1169, 74.0), ("oracle", None, 100.0)):
+        r = _result(agent, step, score)
+        path = write_json_atomic(results / result_name(TASK, "test", agent, r["n_demos"], r["checkpoint"]), r)
+        if agent != "model" or step == 1169:  # the step-300 result has no timing file (evaluated before timings)
+            write_json_atomic(timing_file(path), {"result": path.name, "threads": 2, "recorded_episodes": 0, "mean_s": 2.5,
+                                                  "median_s": 2.0, "max_s": 3.5, "seconds": [1.5, 3.5] if step else [2.0, 3.0]})
+    md = write_report([results], tmp_path / "out").read_text()
+    assert "| tiny | 74.0 +- 1.0 (74%) |" in md  # the latest step is the one shown
+    assert "tiny, open-drawer (100 demos): the cell shows step 1169; also evaluated: step 300: 56.0 +- 1.0 (56%)." in md
+    assert "| tiny | open-drawer (100 demos) | 2 | 2.5 | 2.0 | 3.5 | 2 |" in md
+    assert "| oracle (privileged) | open-drawer (100 demos) | 2 | 2.5 | 2.0 | 3.5 | 2 |" in md
+    # timing files are not results: the table has one model row and one oracle row
+    assert md.count("| tiny |") == 2 and json.loads(timing_file(path).read_text())["result"] == path.name
