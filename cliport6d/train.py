@@ -202,6 +202,7 @@ def train(cfg: DictConfig) -> Path:
         save_checkpoint(last, model, {**extra, "optimizer": opt.state_dict()})
 
     model.train()
+    max_rotation = np.deg2rad(float(cfg.mode.augment_rotation_deg))  # the mode's (configs/mode/*.yaml)
     # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
     # that each fit a time limit; resume=true continues it on the same schedule.
     end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
@@ -210,7 +211,8 @@ def train(cfg: DictConfig) -> Path:
     for step in bar:
         rng = np.random.default_rng([int(cfg.seed), step, rank])
         torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
-        batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment))), device)
+        batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment),
+                                             max_rotation=max_rotation)), device)
         total, parts = net(batch)
         opt.zero_grad(set_to_none=True)
         total.backward()

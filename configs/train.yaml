@@ -12,7 +12,7 @@ n_val_demos: 5        # val-split episodes for the validation loss
 data_dir: data
 run_dir: runs/${model.name}-n${n_demos}
 steps: 1000
-augment: true         # SE(2) rotation + translation of maps and labels (CLIPort)
+augment: true         # SE(2) rotation (up to the mode's augment_rotation_deg) + translation of maps and labels
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
 stop_at: null         # end this process after this step (split a run into time-limited jobs)

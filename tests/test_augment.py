@@ -1,5 +1,7 @@
 """SE(2) augmentation keeps labels on the same physical poses."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -87,3 +89,19 @@ def test_collate_pads_and_bins():
     assert batch["kp_rc"].shape == (2, 2, 2) and batch["n_keypoints"].tolist() == [1, 2]
     assert batch["kp_yaw_bin"][1].tolist() == [9, 9] and batch["kp_yaw_bin"][0, 0] == 0
     assert batch["kp_roll_bin"][0, 0] == yaw_to_bin(0.3, 36) and batch["color"].dtype.is_floating_point is False
+
+
+def test_rotation_stays_within_the_modes_limit():
+    """sample_se2 turns by at most max_rotation; the 6-DoF modes limit it (their grasp yaws follow
+    the robot's position) and the planar ones do not."""
+    rc = np.array([[80, 40]])
+    rng = np.random.default_rng(0)
+    limited = [sample_se2(rng, rc, SPEC.shape, max_rotation=np.deg2rad(15)).theta for _ in range(200)]
+    assert max(abs(t) for t in limited) <= np.deg2rad(15) and max(abs(t) for t in limited) > np.deg2rad(10)
+    full = [sample_se2(rng, rc, SPEC.shape).theta for _ in range(200)]
+    assert max(abs(t) for t in full) > np.deg2rad(150)
+    from omegaconf import OmegaConf
+
+    modes = Path(__file__).resolve().parents[1] / "configs" / "mode"
+    assert OmegaConf.load(modes / "sixdof.yaml").augment_rotation_deg == 15
+    assert OmegaConf.load(modes / "planar.yaml").augment_rotation_deg == 180

@@ -58,12 +58,13 @@ class SE2:
 
 
 def sample_se2(rng: np.random.Generator, rc: np.ndarray, shape: tuple[int, int], max_shift: float = 0.1,
-               tries: int = 50) -> SE2:
-    """A random rotation in [0, 2 pi) and a shift up to ``max_shift`` of the map size that keeps all
-    labelled cells ``rc`` (K, 2) inside the map (CLIPort's rejection sampling); identity if none does."""
+               tries: int = 50, max_rotation: float = np.pi) -> SE2:
+    """A random rotation in [-max_rotation, max_rotation] (radians; pi: any angle, CLIPort's) and a
+    shift up to ``max_shift`` of the map size that keeps all labelled cells ``rc`` (K, 2) inside
+    the map (CLIPort's rejection sampling); identity if none does."""
     h, w = shape
     for _ in range(tries):
-        t = SE2(float(rng.uniform(0, 2 * np.pi)), (float(rng.integers(-int(w * max_shift), int(w * max_shift) + 1)),
+        t = SE2(float(rng.uniform(-max_rotation, max_rotation)), (float(rng.integers(-int(w * max_shift), int(w * max_shift) + 1)),
                                                    float(rng.integers(-int(h * max_shift), int(h * max_shift) + 1))))
         new = t.apply_rc(rc, shape)
         if np.all((new[:, 0] >= 0) & (new[:, 0] < h) & (new[:, 1] >= 0) & (new[:, 1] < w)):
@@ -71,9 +72,10 @@ def sample_se2(rng: np.random.Generator, rc: np.ndarray, shape: tuple[int, int],
     return SE2(0.0, (0.0, 0.0))
 
 
-def augment_sample(sample: dict, spec: HeightmapSpec, rng: np.random.Generator) -> dict:
-    """Apply one random SE(2) transform to a sample's maps and labels (see :mod:`cliport6d.data.dataset`)."""
-    t = sample_se2(rng, sample["rc"], spec.shape)
+def augment_sample(sample: dict, spec: HeightmapSpec, rng: np.random.Generator, max_rotation: float = np.pi) -> dict:
+    """Apply one random SE(2) transform (turned by at most ``max_rotation`` radians) to a sample's
+    maps and labels (see :mod:`cliport6d.data.dataset`)."""
+    t = sample_se2(rng, sample["rc"], spec.shape, max_rotation=max_rotation)
     out = dict(sample)
     out["color"], out["height"], out["valid"] = t.apply_maps(sample["color"], sample["height"], sample["valid"])
     out["rc"] = t.apply_rc(sample["rc"], spec.shape)

@@ -64,13 +64,15 @@ class DemoDataset:
     def __len__(self) -> int:
         return len(self.samples)
 
-    def sample(self, i: int, rng: np.random.Generator | None = None) -> dict:
-        """Sample ``i``, SE(2)-augmented when ``rng`` is given."""
+    def sample(self, i: int, rng: np.random.Generator | None = None, max_rotation: float = np.pi) -> dict:
+        """Sample ``i``, SE(2)-augmented (turned by at most ``max_rotation`` radians) when ``rng`` is given."""
         s = self.samples[i]
-        return augment_sample(s, self.spec.heightmap, rng) if rng is not None else s
+        return augment_sample(s, self.spec.heightmap, rng, max_rotation) if rng is not None else s
 
-    def batches(self, batch_size: int, rng: np.random.Generator, augment: bool = True) -> Iterator[dict]:
-        """An endless stream of shuffled batches (deterministic for a given ``rng`` state)."""
+    def batches(self, batch_size: int, rng: np.random.Generator, augment: bool = True,
+                max_rotation: float = np.pi) -> Iterator[dict]:
+        """An endless stream of shuffled batches (deterministic for a given ``rng`` state);
+        ``augment``: each sample SE(2)-augmented, turned by at most ``max_rotation`` radians."""
         n = len(self.samples)
         while True:
             if n < batch_size:  # fewer samples than one batch: draw with replacement
@@ -79,7 +81,7 @@ class DemoDataset:
                 order = rng.permutation(n)
                 chunks = [order[i:i + batch_size] for i in range(0, n - batch_size + 1, batch_size)]
             for idx in chunks:
-                yield collate([self.sample(int(i), rng if augment else None) for i in idx], self.spec)
+                yield collate([self.sample(int(i), rng if augment else None, max_rotation) for i in idx], self.spec)
 
 
 def collate(samples: Sequence[dict], spec: LabelSpec) -> dict:

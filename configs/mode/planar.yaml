@@ -10,6 +10,9 @@ heightmap:
 n_rotations: 36
 roll_pitch_bins: 1    # planar: roll = pitch = 0
 approach: 0.1     # metres: CLIPort primitive approaches and leaves each keypoint straight along z
+# Training augmentation turns a sample by up to this angle (CLIPort: any angle): a planar label's
+# yaw follows the object, whichever way the scene is turned.
+augment_rotation_deg: 180
 # Planar primitive: z comes from the heightmap at the predicted cell.
 pick_depth: 0.02        # grasp this far below the local top surface
 place_clearance: 0.05   # release this far above the surface at the place cell
