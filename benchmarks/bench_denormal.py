@@ -61,6 +61,10 @@ def worker(args: argparse.Namespace) -> dict:
     model = ck.model
     model.train()
     opt = make_optimizer(list(model.trainable_parameters()), OmegaConf.create(ck.extra["config"]), 1)
+    # Counted before any step (the optimiser updates the checkpoint's tensors in place) and only
+    # meaningful without flushing (which reads subnormals as zero).
+    moments = {k: subnormal_count(s[k] for s in ck.extra.get("optimizer", {}).get("state", {}).values() if k in s)
+               for k in ("exp_avg", "exp_avg_sq")}
     if "optimizer" in ck.extra:
         opt.load_state_dict(ck.extra["optimizer"])
     times = []
@@ -73,8 +77,6 @@ def worker(args: argparse.Namespace) -> dict:
         opt.step()
         if i > 0:  # the first step warms up oneDNN's kernels
             times.append(time.perf_counter() - t0)
-    moments = {k: subnormal_count(s[k] for s in ck.extra.get("optimizer", {}).get("state", {}).values() if k in s)
-               for k in ("exp_avg", "exp_avg_sq")}
     return {"times": times, "moments": moments, "step": ck.extra.get("step")}
 
 

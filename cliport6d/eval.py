@@ -156,13 +156,14 @@ def evaluate(cfg: DictConfig) -> list[Path]:
                       "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
                       "summary": summary, "episodes": episodes, "config": OmegaConf.to_container(cfg, resolve=True)}
             path = write_json_atomic(result_file, result)
-            write_json_atomic(timing_file(result_file), {
-                "result": result_file.name, "threads": torch.get_num_threads(), "recorded_episodes": n_recorded,
-                "mean_s": float(np.mean(seconds)), "median_s": float(np.median(seconds)), "max_s": float(np.max(seconds)),
-                "seconds": [round(t, 3) for t in seconds]})
+            if seconds:
+                write_json_atomic(timing_file(result_file), {
+                    "result": result_file.name, "threads": torch.get_num_threads(), "recorded_episodes": n_recorded,
+                    "mean_s": float(np.mean(seconds)), "median_s": float(np.median(seconds)),
+                    "max_s": float(np.max(seconds)), "seconds": [round(t, 3) for t in seconds]})
             written.append(path)
             print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
-                  f"success {summary['success_rate']:.2f}, {np.mean(seconds):.1f} s per episode -> {path}")
+                  f"success {summary['success_rate']:.2f}, {np.mean(seconds) if seconds else 0:.1f} s per episode -> {path}")
     return written
 
 

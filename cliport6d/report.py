@@ -46,7 +46,7 @@ def row_name(r: dict) -> str:
 @dataclass
 class ResultsTable:
     """The report's table: ``cells[(row, column)]`` is the result JSON (a dict) shown there;
-    ``hidden[(row, column)]`` the cell's other results (earlier steps of the same run)."""
+    ``hidden[(row, column)]`` the cell's other results (earlier steps, other runs of the row)."""
 
     split: str
     columns: list[Column]
@@ -82,6 +82,11 @@ def results_table(results: list[dict], split: str) -> ResultsTable:
         if len(rs) > 1:
             hidden[key] = [r for r in rs if r is not cell[key]]
     return ResultsTable(split, cols, rows, cell, hidden)
+
+
+def _which(r: dict) -> str:
+    """Which evaluation result ``r`` is: its checkpoint file and result folder."""
+    return f"{r['checkpoint']} ({Path(r['_file']).parent})"
 
 
 def timing_section(table: ResultsTable) -> list[str]:
@@ -134,8 +139,8 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
     for name in table.rows:
         for c, title in zip(table.columns, table.header()):
             if rs := table.hidden.get((name, c)):
-                md += ["", f"{name}, {title}: the cell shows step {table.cells[(name, c)].get('step')}; also evaluated: "
-                       + "; ".join(f"step {r.get('step')}: {cell_text(r)}" for r in rs) + "."]
+                md += ["", f"{name}, {title}: the cell shows {_which(table.cells[(name, c)])}; also evaluated: "
+                       + "; ".join(f"{_which(r)}: {cell_text(r)}" for r in rs) + "."]
     md += timing_section(table)
     md += ["", "Episodes per cell: " + ", ".join(sorted({str(r['summary']['n_episodes']) for r in results})) + ".",
            "Sources: " + ", ".join(sorted({str(Path(r['_file']).parent) for r in results})) + "."]

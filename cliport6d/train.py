@@ -139,11 +139,11 @@ def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoData
 
 def train(cfg: DictConfig) -> Path:
     """Train per ``cfg`` (configs/train.yaml); returns the run folder."""
+    cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
     rank, world = _dist()
     device = torch.device(cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
-    cpu.configure(cfg.threads or None)
     run = Path(cfg.run_dir)
     ckdir = checkpoint_dir(run)
     tasks = expand_tasks(cfg.task)

@@ -26,17 +26,19 @@ def test_configure_sets_torch_threads_and_leaves_them_when_none():
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
+        torch.set_flush_denormal(False)  # configure set it on this thread; the other tests run as before
 
 
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"), reason="torch's flush-to-zero switch is x86's")
 def test_configure_flushes_subnormals_in_every_torch_thread():
-    """Subnormal inputs (1e-39) multiply to 0 on both OpenMP threads of a fresh process once
+    """Subnormal inputs (the smallest, made from integer bits so no float conversion on the main
+    thread flushes them first) multiply to 0 on both OpenMP threads of a fresh process once
     configure ran first; without it they stay subnormal (so the check can fail)."""
     code = """
 import sys, torch
 from cliport6d import cpu
 cpu.configure(2, flush_denormal=sys.argv[1] == "1")
-x = torch.full((1 << 22,), 1e-39)
+x = torch.ones(1 << 22, dtype=torch.int32).view(torch.float32)
 print(float((x * 1.0 != 0).float().mean()))
 """
     out = {flag: float(subprocess.run([sys.executable, "-c", code, flag], capture_output=True, text=True, check=True).stdout)

@@ -87,7 +87,7 @@ def test_demos_train_eval_report(tiny_run, tmp_path):
     md = (out / "report.md").read_text()
     assert "cliport" in md or "tiny" in md
     assert "random" in md and "oracle (privileged)" in md
-    assert "| oracle (privileged) | put-blocks-in-bowls-seen-colors | 1 |" in md  # its seconds per episode
+    assert "| oracle (privileged) | put-blocks-in-bowls-seen-colors (2 demos) | 1 |" in md  # its seconds per episode
     assert len((out / "report.csv").read_text().splitlines()) == 4
     assert f"browser: {(out / 'index.html').resolve()}" in p.stdout
 

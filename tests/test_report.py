@@ -31,7 +31,8 @@ def test_report_names_hidden_steps_and_episode_seconds(tmp_path):
                                                   "median_s": 2.0, "max_s": 3.5, "seconds": [1.5, 3.5] if step else [2.0, 3.0]})
     md = write_report([results], tmp_path / "out").read_text()
     assert "| tiny | 74.0 +- 1.0 (74%) |" in md  # the latest step is the one shown
-    assert "tiny, open-drawer (100 demos): the cell shows step 1169; also evaluated: step 300: 56.0 +- 1.0 (56%)." in md
+    assert (f"tiny, open-drawer (100 demos): the cell shows step0001169.pt ({results}); also evaluated: "
+            f"step0000300.pt ({results}): 56.0 +- 1.0 (56%).") in md
     assert "| tiny | open-drawer (100 demos) | 2 | 2.5 | 2.0 | 3.5 | 2 |" in md
     assert "| oracle (privileged) | open-drawer (100 demos) | 2 | 2.5 | 2.0 | 3.5 | 2 |" in md
     # timing files are not results: the table has one model row and one oracle row

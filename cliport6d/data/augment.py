@@ -64,7 +64,9 @@ def sample_se2(rng: np.random.Generator, rc: np.ndarray, shape: tuple[int, int],
     the map (CLIPort's rejection sampling); identity if none does."""
     h, w = shape
     for _ in range(tries):
-        t = SE2(float(rng.uniform(-max_rotation, max_rotation)), (float(rng.integers(-int(w * max_shift), int(w * max_shift) + 1)),
+        # any angle drawn as before the limit existed, so that earlier runs resume identically
+        theta = rng.uniform(0, 2 * np.pi) if max_rotation >= np.pi else rng.uniform(-max_rotation, max_rotation)
+        t = SE2(float(theta), (float(rng.integers(-int(w * max_shift), int(w * max_shift) + 1)),
                                                    float(rng.integers(-int(h * max_shift), int(h * max_shift) + 1))))
         new = t.apply_rc(rc, shape)
         if np.all((new[:, 0] >= 0) & (new[:, 0] < h) & (new[:, 1] >= 0) & (new[:, 1] < w)):

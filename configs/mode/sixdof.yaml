@@ -14,5 +14,6 @@ approach: 0.0     # 6-DoF keypoints are reached directly; the oracle adds approa
 # radial direction): the pour grasp points along the direction from the robot base, the drawer
 # grasp turns to one side or the other of it. Turned by any angle, the same picture carries a yaw
 # label that no longer follows from it, and the pick-yaw head could not fit even 10 demos
-# (docs/experiments.md, "Fit check"); a turn of up to half a 30-degree bin keeps the rule.
+# (docs/experiments.md, "Fit check"); a turn of up to half of sixdof_cpu's 30-degree bins keeps
+# the rule.
 augment_rotation_deg: 15
