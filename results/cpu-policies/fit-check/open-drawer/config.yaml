@@ -14,6 +14,7 @@ mode:
   n_rotations: 12
   roll_pitch_bins: 24
   approach: 0.0
+  augment_rotation_deg: 15
 model:
   name: transporter_lang_cpu_sixdof
   init_seed: 0
@@ -76,17 +77,17 @@ model:
 task: open-drawer
 n_demos: 10
 n_val_demos: 5
-data_dir: /work/exp/data
-run_dir: /work/exp/fit6/od
+data_dir: /work/exp/fit7/data
+run_dir: /work/exp/fit7/open-drawer
 steps: 600
 augment: true
 seed: 0
 resume: false
 stop_at: null
-time_limit_min: null
+time_limit_min: 30
 log_every: 10
-val_every: 200
-save_every: 200
+val_every: 300
+save_every: 600
 device: auto
 threads: 2
 optim:
@@ -97,4 +98,5 @@ optim:
   lr: 0.0005
   schedule: cosine
   warmup_steps: 50
+log_level: WARNING
 batch_size: 8
