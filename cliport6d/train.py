@@ -206,6 +206,10 @@ def train(cfg: DictConfig) -> Path:
     # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
     # that each fit a time limit; resume=true continues it on the same schedule.
     end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
+    budget_s = None if cfg.train_minutes is None else 60 * float(cfg.train_minutes)
+    if budget_s is not None and elapsed0 >= budget_s and start < end:
+        print(f"train_minutes={cfg.train_minutes} already spent by step {start} ({elapsed0 / 60:.1f} min): no further steps")
+        end = start
     bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
     t_last = time.perf_counter()
     for step in bar:
@@ -242,9 +246,14 @@ def train(cfg: DictConfig) -> Path:
             for k, v in val_losses.items():
                 writer.add_scalar(f"val/{k}", v, done)
             _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
+        # time_limit_min: this process's minutes (a job's limit); train_minutes: the run's, across resumes
         out_of_time = cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min)
-        if done % int(cfg.save_every) == 0 or done == end or out_of_time:
+        out_of_budget = budget_s is not None and elapsed() > budget_s
+        if done % int(cfg.save_every) == 0 or done == end or out_of_time or out_of_budget:
             save(done, val_losses)
+        if out_of_budget:
+            print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
+            break
         if out_of_time:
             print(f"time_limit_min={cfg.time_limit_min} reached after step {done}; resume=true continues")
             break

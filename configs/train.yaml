@@ -16,7 +16,8 @@ augment: true         # SE(2) rotation (up to the mode's augment_rotation_deg) +
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
 stop_at: null         # end this process after this step (split a run into time-limited jobs)
-time_limit_min: null  # or after this many minutes of training (a checkpoint is written)
+time_limit_min: null  # or after this many minutes of training in this process (a checkpoint is written)
+train_minutes: null   # the run's training budget, counted across resumes: no step starts after it
 log_every: 10
 val_every: 100        # 0 disables validation
 save_every: 100

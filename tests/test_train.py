@@ -56,6 +56,24 @@ def test_resume_equals_uninterrupted(data_dir, tmp_path):
     assert ea["optimizer"]["state"] and eb["optimizer"]["state"]
 
 
+@pytest.mark.slow
+def test_train_minutes_is_the_runs_budget_across_resumes(data_dir, tmp_path, capsys):
+    """time_limit_min counts one process's minutes; train_minutes the whole run's, so a resumed
+    run whose budget the first process spent trains no further (and a fresh run stops once it is
+    spent, with a checkpoint)."""
+    run = tmp_path / "run"
+    c = cfg(data_dir, run, 4)
+    c.train_minutes = 1e-6
+    train(c)
+    assert weights(run)[1]["step"] == 1 and "train_minutes=1e-06 spent after step 1" in capsys.readouterr().out
+    c = cfg(data_dir, run, 4, resume=True)
+    c.train_minutes = 1e-6
+    train(c)
+    assert weights(run)[1]["step"] == 1 and "already spent by step 1" in capsys.readouterr().out
+    train(cfg(data_dir, run, 4, resume=True))  # without the budget it continues to the end
+    assert weights(run)[1]["step"] == 4
+
+
 def test_too_few_demos_is_a_clear_error(data_dir, tmp_path):
     from cliport6d.data.dataset import DatasetError
 
