@@ -14,6 +14,7 @@ mode:
   n_rotations: 12
   roll_pitch_bins: 1
   approach: 0.1
+  augment_rotation_deg: 180
   pick_depth: 0.02
   place_clearance: 0.05
   min_z: 0.01
@@ -52,6 +53,7 @@ model:
   heads:
     pick_yaw: true
     z: true
+    z_from: height
     roll_pitch: true
     roll_pitch_bins: null
     gripper: true
@@ -87,6 +89,7 @@ seed: 0
 resume: false
 stop_at: null
 time_limit_min: null
+train_minutes: null
 log_every: 10
 val_every: 250
 save_every: 250
@@ -100,4 +103,5 @@ optim:
   lr: 0.0005
   schedule: cosine
   warmup_steps: 50
+log_level: WARNING
 batch_size: 8

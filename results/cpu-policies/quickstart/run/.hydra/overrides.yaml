@@ -1,0 +1,12 @@
+- task=put-blocks-in-bowls-seen-colors
+- model=transporter_lang_cpu
+- n_demos=10
+- n_val_demos=5
+- steps=500
+- recipe=cpu
+- save_every=250
+- val_every=250
+- threads=2
+- data_dir=outputs/quickstart/data
+- run_dir=outputs/quickstart/run
+- mode=planar_cpu
