@@ -4,8 +4,9 @@
         [--modes planar_cpu sixdof_cpu] [--steps 6] [--threads 2] [--allocator tuned|default]
         [--out results/benchmarks/train.json]
 
-A step is what ``cliport6d.train`` does per batch (subnormal floats flushed to zero, as there):
-SE(2) augmentation within the mode's ``augment_rotation_deg`` and collation of in-memory samples (``augment_sample`` + ``collate``), the model's loss, backward and the trainer's optimiser
+A step is what ``cliport6d.train`` does per batch, in a process set up as its (``cpu.configure``):
+SE(2) augmentation within the mode's ``augment_rotation_deg`` and collation of in-memory samples
+(``augment_sample`` + ``collate``), the model's loss, backward and the trainer's optimiser
 (``make_optimizer`` on configs/train.yaml). Samples are synthetic maps with labels shaped like the
 mode's demos (planar: pick + place; 6-DoF: ``max_keypoints`` keypoints), so no demo files are needed.
 Each variant is one (model config, batch size, precision); every variant of a mode runs in this one
@@ -87,12 +88,12 @@ def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, st
     opt = make_optimizer(list(model.trainable_parameters()), cfg, 1)
     rng = np.random.default_rng(0)
     samples = synthetic_samples(spec, 32, rng)
+    max_rotation = np.deg2rad(float(mode_cfg["augment_rotation_deg"]))  # as train.py reads the mode
     times, data_times = [], []
     for i in range(steps + 2):
         t0 = time.perf_counter()
         idx = rng.integers(0, len(samples), batch)
-        b = collate([augment_sample(samples[j], spec.heightmap, rng, np.deg2rad(mode_cfg["augment_rotation_deg"]))
-                     for j in idx], spec)
+        b = collate([augment_sample(samples[j], spec.heightmap, rng, max_rotation) for j in idx], spec)
         t1 = time.perf_counter()
         total, _ = model.loss(b)
         opt.zero_grad(set_to_none=True)
@@ -120,9 +121,8 @@ def main() -> None:
                     help="tuned: the entry points' glibc settings (cliport6d.cpu); default: glibc's own")
     ap.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "train.json"))
     args = ap.parse_args()
-    torch.set_flush_denormal(True)  # as cpu.configure does for the trainer, before any thread starts
-    torch.set_num_threads(args.threads)
-    if args.allocator == "tuned" and not cpu.keep_freed_memory():
+    kept = cpu.configure(args.threads, keep_memory=args.allocator == "tuned")  # as the trainer's, first
+    if args.allocator == "tuned" and not kept:
         sys.exit("--allocator tuned needs glibc's mallopt; use --allocator default")
     variants = [v for v in DEFAULT_VARIANTS if args.variants is None or v[0] in args.variants]
     if not variants:

@@ -33,10 +33,10 @@ def keep_freed_memory() -> bool:
     return all(mallopt(param, value) == 1 for param, value in _SETTINGS)
 
 
-def configure(threads: int | None, flush_denormal: bool = True) -> None:
+def configure(threads: int | None, flush_denormal: bool = True, keep_memory: bool = True) -> bool:
     """For an entry point on the CPU: subnormal floats flushed to zero (``flush_denormal``),
-    ``threads`` torch threads (None: torch's default) and the allocator settings of
-    :func:`keep_freed_memory`.
+    ``threads`` torch threads (None: torch's default) and, with ``keep_memory``, the allocator
+    settings of :func:`keep_freed_memory`. Returns whether those allocator settings are in force.
 
     Why flush: x86 CPUs compute with subnormal floats (|x| < 1.2e-38) through a slow microcode
     path, and training makes them: AdamW's first moment of a weight whose gradient stays zero
@@ -53,4 +53,4 @@ def configure(threads: int | None, flush_denormal: bool = True) -> None:
         torch.set_flush_denormal(True)
     if threads is not None:
         torch.set_num_threads(int(threads))
-    keep_freed_memory()
+    return keep_memory and keep_freed_memory()

@@ -94,13 +94,12 @@ def timing_section(table: ResultsTable) -> list[str]:
     :func:`~cliport6d.io.timing_file`), or no lines when none has one."""
     lines = []
     for name in table.rows:
-        for c in table.columns:
+        for c, column in zip(table.columns, table.header()):
             r = table.cells.get((name, c))
             t = timing_file(r["_file"]) if r is not None else None
             if t is None or not t.is_file():
                 continue
             t = json.loads(t.read_text())
-            column = dict(zip(table.columns, table.header()))[c]
             lines.append(f"| {name} | {column} | {len(t['seconds'])} | {t['mean_s']:.1f} | {t['median_s']:.1f} | "
                          f"{t['max_s']:.1f} | {t['threads']} |")
     if not lines:

@@ -15,6 +15,8 @@ from cliport6d import cpu
 @pytest.mark.skipif(platform.libc_ver()[0] != "glibc", reason="the allocator settings are glibc's")
 def test_glibc_accepts_the_allocator_settings():
     assert cpu.keep_freed_memory()
+    assert cpu.configure(None, flush_denormal=False)  # configure reports them in force
+    assert not cpu.configure(None, flush_denormal=False, keep_memory=False)
 
 
 def test_configure_sets_torch_threads_and_leaves_them_when_none():
