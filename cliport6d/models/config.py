@@ -43,6 +43,8 @@ _SECTIONS = {
     "input": {"blank_image", "blank_instruction"},
     "loss_weights": set(LOSS_TERMS),
 }
+# Keys a section may lack: checkpoints written before them load with the old behaviour (0: off).
+_OPTIONAL_KEYS = {"fusion": {"language_input"}}
 
 
 def to_dict(cfg: Any) -> dict:
@@ -144,7 +146,7 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     for name in sorted(needed):
         if not isinstance(m.get(name), Mapping):
             raise ModelConfigError(f"model.{name} must be a section (mapping) when model.streams = {streams}")
-        _check_keys(m[name], _SECTIONS[name], f"model.{name}")
+        _check_keys(m[name], _SECTIONS[name], f"model.{name}", _OPTIONAL_KEYS.get(name, set()))
     _choice(m["precision"], PRECISIONS, "model.precision")
     _choice(m["norm"], NORMS, "model.norm")
     _choice(m["fusion"]["language"], LANGUAGE_FUSIONS, "model.fusion.language")
@@ -159,6 +161,12 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
         if SEMANTIC not in streams and m["language"]["encoder"] == "clip":
             raise ModelConfigError("model.language.encoder = 'clip' shares the CLIP RN50 of the semantic stream; "
                                    "without it use minilm, transformers or hf_clip")
+    lang_input = m["fusion"].get("language_input", 0)
+    if lang_input:
+        _positive_int(lang_input, "model.fusion.language_input (or 0)")
+        if SEMANTIC in streams or "language" not in m or m["language"]["encoder"] == "none":
+            raise ModelConfigError("model.fusion.language_input feeds the sentence into a one-stream spatial model's "
+                                   f"input; it needs streams [spatial] and a language encoder (streams = {streams})")
     if m["lateral"] and set(streams) != set(STREAMS):
         raise ModelConfigError(f"model.lateral needs both streams (spatial -> semantic); model.streams = {streams}")
     _positive_int(m["crop_size"], "model.crop_size")

@@ -5,6 +5,9 @@
   which it calls ``conv``);
 * ``film`` (language only): ``x * (1 + gamma(l)) + beta(l)``.
 
+:class:`LanguageMatch` is the early counterpart: per-pixel features of the raw input matched
+against queries read from the sentence, giving maps the spatial stream takes as extra input channels.
+
 A sentence embedding ``(B, D)`` is first projected to ``channels`` by a learned linear layer
 (CLIPort's per-decoder-layer ``lang_proj``) and broadcast over the map.
 """
@@ -65,3 +68,27 @@ class LanguageFusion(nn.Module):
             gamma, beta = l.chunk(2, dim=1)
             return x * (1 + gamma) + beta
         return _combine(self.kind, x, l, self.conv)
+
+
+class LanguageMatch(nn.Module):
+    """``k`` maps of how well each pixel matches what the sentence names, from the input itself.
+
+    ``forward(x (N, C, H, W), lang (N, D)) -> (N, k, H, W)``: a two-layer 1x1 embedding ``e(x)`` of
+    each pixel (``dim`` channels) dotted with ``k`` queries linear in the sentence embedding.
+
+    Why: decoder-stage FiLM gates channels deep in the network, so matching an attribute word
+    ("cyan") to the pixels that have it must be learned separately in every scene layout; a
+    per-pixel match against the raw colour and height shares one small colour/word map across all
+    pixels and scenes, which is what generalises from 100 demonstrations.
+    """
+
+    def __init__(self, in_ch: int, lang_dim: int, k: int, dim: int = 16) -> None:
+        super().__init__()
+        self.k, self.dim = k, dim
+        self.embed = nn.Sequential(Conv2d(in_ch, dim, 1), nn.ReLU(inplace=True), Conv2d(dim, dim, 1))
+        self.query = nn.Linear(lang_dim, k * dim)
+
+    def forward(self, x: torch.Tensor, lang: torch.Tensor) -> torch.Tensor:
+        e = self.embed(x)
+        q = self.query(lang).to(e.dtype).view(-1, self.k, self.dim)
+        return torch.einsum("nchw,nkc->nkhw", e, q) * self.dim ** -0.5

@@ -17,7 +17,7 @@ import torch
 import torch.nn as nn
 
 from cliport6d.models.blocks import Bottleneck, Conv2d, init_weights, make_norm, resize_to, stage
-from cliport6d.models.fusion import LanguageFusion
+from cliport6d.models.fusion import LanguageFusion, LanguageMatch
 
 
 def level_sizes(size: tuple[int, int], n_levels: int) -> list[tuple[int, int]]:
@@ -42,19 +42,24 @@ class SpatialStream(nn.Module):
 
     ``lang_dim`` (a one-stream model with language, no semantic stream to carry it): the sentence
     embedding is fused (``lang_fusion``) into the map entering every decoder stage, as CLIPort's
-    semantic decoder fuses it before each up-block; the fused maps are the laterals.
+    semantic decoder fuses it before each up-block; the fused maps are the laterals. With
+    ``lang_input`` > 0 the sentence also enters at the input: that many :class:`LanguageMatch`
+    maps are appended to ``x`` before the stem.
     """
 
     def __init__(self, in_ch: int, out_dim: int, widths: Sequence[int], decoder_widths: Sequence[int],
                  head_width: int = 16, norm: str = "none", lang_dim: int | None = None,
-                 lang_fusion: str = "mult") -> None:
+                 lang_fusion: str = "mult", lang_input: int = 0) -> None:
         super().__init__()
         if len(widths) < 2 or len(decoder_widths) < len(widths) - 1:
             raise ValueError(
                 f"spatial stream needs >= 2 encoder widths and >= len(widths) - 1 decoder widths to climb "
                 f"back to full resolution; got widths={list(widths)}, decoder_widths={list(decoder_widths)}"
             )
-        self.stem = nn.Sequential(Conv2d(in_ch, widths[0], 3, padding=1), make_norm(norm, widths[0]), nn.ReLU(inplace=True))
+        if lang_input and lang_dim is None:
+            raise ValueError("lang_input maps need a sentence embedding (lang_dim)")
+        self.match = LanguageMatch(in_ch, lang_dim, lang_input) if lang_input else None
+        self.stem = nn.Sequential(Conv2d(in_ch + lang_input, widths[0], 3, padding=1), make_norm(norm, widths[0]), nn.ReLU(inplace=True))
         self.encoder = nn.ModuleList(
             stage(widths[max(i - 1, 0)], w, stride=1 if i == 0 else 2, norm=norm) for i, w in enumerate(widths)
         )
@@ -73,6 +78,8 @@ class SpatialStream(nn.Module):
 
     def forward(self, x: torch.Tensor, lang: torch.Tensor | None = None) -> tuple[torch.Tensor, list[torch.Tensor]]:
         sizes = level_sizes(tuple(x.shape[-2:]), self.n_levels)
+        if self.match is not None:
+            x = torch.cat([x, self.match(x, lang).to(x.dtype)], dim=1)
         x = self.stem(x)
         for layer in self.encoder:
             x = layer(x)

@@ -50,7 +50,8 @@ class StreamNet(nn.Module):
         self.spatial = (
             SpatialStream(4, out_dim, cfg["spatial"]["widths"], cfg["spatial"]["decoder_widths"],
                           cfg["spatial"]["head_width"], cfg["norm"],
-                          lang_dim if SEMANTIC not in streams else None, cfg["fusion"]["language"])
+                          lang_dim if SEMANTIC not in streams else None, cfg["fusion"]["language"],
+                          cfg["fusion"].get("language_input", 0) if SEMANTIC not in streams and lang_dim else 0)
             if SPATIAL in streams else None
         )
         self.semantic = None
