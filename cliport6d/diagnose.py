@@ -13,7 +13,9 @@ Two parts, both over the first ``n_demos`` demonstration files of one task and s
   training) gives the same errors with the earlier keypoints' mistakes taken out.
 * **execute** (``execute=true``): the model drives the Panda on the demos' seeds through the code
   evaluation uses (:class:`ModelPolicy`, :class:`Executor`, :func:`run_episode`), recording per
-  step which keypoint's execution failed and why (``ExecutionResult.failed_keypoint`` / ``reason``).
+  step which keypoint's execution failed and why (``ExecutionResult.failed_keypoint`` / ``reason``),
+  and, for tasks that describe their objects (``Task.object_roles``), what each keypoint landed on
+  when it was chosen (the block to move, a distractor block, ...): the wrong object or the wrong place.
 
 The grid and bins come from the checkpoint; the demo files must have been made on the same grid
 (``read_episode(expect_spec=...)``). Outputs in ``out_dir``: ``diagnose.json`` (every step and
@@ -395,6 +397,28 @@ def diagnose_offline(model, data: DemoDataset, seeds: Mapping[tuple[str, str], i
 # ---- the simulator pass -----------------------------------------------------------------------------
 
 
+# A keypoint "lands on" the nearest described object whose centre is this close in xy (a bowl's rim is 6 cm out).
+LANDING_RADIUS_M = 0.08
+
+
+def landing(task: Any, xy: np.ndarray) -> str | None:
+    """The role (:meth:`cliport6d.task.Task.object_roles`) of the object nearest ``xy`` (2,) world
+    metres, ``"nothing"`` when none is within :data:`LANDING_RADIUS_M`, None for a task whose
+    objects are not described."""
+    from cliport6d.sim.objects import actor_pose
+
+    roles = task.object_roles()
+    if not roles:
+        return None
+    best, best_d = "nothing", LANDING_RADIUS_M
+    for role, actors in roles.items():
+        for a in actors:
+            d = float(np.linalg.norm(actor_pose(a).position[:2] - np.asarray(xy, np.float64)[:2]))
+            if d < best_d:
+                best, best_d = role, d
+    return best
+
+
 def diagnose_execution(model, spec: LabelSpec, mode: dict, camera: dict, task: str, split: str, seeds: Sequence[int],
                        privileged_keypoint_count: bool = False, privileged_gripper: bool = False,
                        progress: bool = True) -> dict:
@@ -411,12 +435,22 @@ def diagnose_execution(model, spec: LabelSpec, mode: dict, camera: dict, task: s
         executor = Executor(env)
         policy = ModelPolicy(model, spec, mode, privileged_keypoint_count=privileged_keypoint_count,
                              privileged_gripper=privileged_gripper)
+        landed: list[list[str | None]] = []
+
+        def act(topdown, instruction, env):  # what each keypoint lands on, before the action moves anything
+            action = policy(topdown, instruction, env)
+            if action is not None:
+                landed.append([landing(env.unwrapped, kp.position[:2]) for kp in action])
+            return action
+
         episodes = []
         for seed in tqdm(seeds, desc=f"execute {task} {split}", unit="episode", disable=not progress):
-            res = run_episode(env, executor, spec.heightmap, policy, int(seed))
+            landed.clear()
+            res = run_episode(env, executor, spec.heightmap, act, int(seed))
+            assert len(landed) == len(res.steps), "one landing record per executed action"
             steps = [{"t": t, "instruction": st.instruction, "n_keypoints": len(st.action), "ok": bool(st.execution.ok),
                       "failed_keypoint": st.execution.failed_keypoint, "reason": st.execution.reason,
-                      "reward": float(st.reward)} for t, st in enumerate(res.steps)]
+                      "reward": float(st.reward), "landed": lands} for t, (st, lands) in enumerate(zip(res.steps, landed))]
             episodes.append({"seed": int(seed), "score": 100 * float(res.reward), "success": bool(res.success),
                              "stopped": res.stopped, "steps": steps})
     finally:
@@ -439,7 +473,8 @@ def reason_kind(reason: str | None) -> str | None:
 def summarise_execution(episodes: Sequence[Mapping[str, Any]]) -> dict:
     """Score / success over ``episodes`` and counts of failures by (keypoint index, reason): the
     reason with its numbers replaced (:func:`reason_kind`) and, coarser, the stage that failed
-    (:func:`reason_class`). Raw reasons stay in the per-step records."""
+    (:func:`reason_class`); and counts of (keypoint index, role it landed on) where steps record
+    ``landed``. Raw reasons stay in the per-step records."""
     fails = collections.Counter()
     classes = collections.Counter()
     for e in episodes:
@@ -452,6 +487,8 @@ def summarise_execution(episodes: Sequence[Mapping[str, Any]]) -> dict:
         rows = [{"keypoint": k, key: r, "count": n} for (k, r), n in c.items()]
         return sorted(rows, key=lambda x: (-x["count"], -1 if x["keypoint"] is None else x["keypoint"], x[key]))
 
+    lands = collections.Counter((k, role) for e in episodes for s in e["steps"]
+                                for k, role in enumerate(s.get("landed") or []) if role is not None)
     scores = np.array([e["score"] for e in episodes], np.float64)
     return {
         "n_episodes": len(episodes),
@@ -461,6 +498,7 @@ def summarise_execution(episodes: Sequence[Mapping[str, Any]]) -> dict:
         "stopped": dict(collections.Counter(e["stopped"] for e in episodes)),
         "failures": table(fails, "reason"),
         "failure_classes": table(classes, "reason_class"),
+        "landed": table(lands, "role"),
     }
 
 
@@ -552,10 +590,21 @@ def render_markdown(result: Mapping[str, Any]) -> str:
                     "| failed keypoint | " + " | ".join(_md(st) for st in stages) + " |", "|---|" + "---|" * len(stages)]
             for k in sorted(by_k, key=lambda k: (k == "-", k if k != "-" else 0)):
                 out.append(f"| {k} | " + " | ".join(str(by_k[k].get(st, 0)) for st in stages) + " |")
+        if s.get("landed"):
+            roles = sorted({r["role"] for r in s["landed"]})
+            by_k = collections.defaultdict(dict)
+            for r in s["landed"]:
+                by_k[r["keypoint"]][r["role"]] = r["count"]
+            out += ["", "What each keypoint landed on when chosen (the task's object nearest it within "
+                    f"{100 * LANDING_RADIUS_M:.0f} cm; counts over all steps):", "",
+                    "| keypoint | " + " | ".join(_md(r) for r in roles) + " |", "|---|" + "---|" * len(roles)]
+            for k in sorted(by_k):
+                out.append(f"| {k} | " + " | ".join(str(by_k[k].get(r, 0)) for r in roles) + " |")
         out += ["", "| seed | score | success | stopped | steps: failed keypoint / reason |", "|---|---|---|---|---|"]
         for e in ex["episodes"]:
             what = "; ".join(f"t{st['t']}: " + ("ok" if st["reason"] is None else
                                                  f"k={'-' if st['failed_keypoint'] is None else st['failed_keypoint']} {st['reason']}")
+                             + (f" ({' -> '.join(st['landed'])})" if st.get("landed") and None not in st["landed"] else "")
                              for st in e["steps"]) or "(no steps)"
             out.append(f"| {e['seed']} | {e['score']:.1f} | {'yes' if e['success'] else 'no'} | {e['stopped']} | {_md(what)} |")
     return "\n".join(out) + "\n"

@@ -74,6 +74,12 @@ class Task(TabletopEnv):
         """Partial credit in [0, 1] from the current simulator state."""
         raise NotImplementedError
 
+    def object_roles(self) -> dict[str, list]:
+        """This episode's actors by the part they play (``{"block to move": [...], "distractor
+        block": [...]}``), for telling what a policy's keypoints land on (``scripts/diagnose.py
+        execute=true``). Empty: the task does not describe its objects."""
+        return {}
+
     # ---- shared ------------------------------------------------------------------------------------
     def success(self) -> bool:
         return self.reward() >= 1 - 1e-6

@@ -429,7 +429,16 @@ def test_execute_records_failed_keypoints_and_reasons(planar, tmp_path):
                 key = (s["failed_keypoint"], dg.reason_kind(s["reason"]))
                 counted[key] = counted.get(key, 0) + 1
     assert {(r["keypoint"], r["reason"]): r["count"] for r in ex["summary"]["failures"]} == counted
+    roles = {"block to move", "goal bowl", "distractor block", "distractor bowl", "nothing"}
+    landed = {}
+    for e in ex["episodes"]:
+        for s in e["steps"]:
+            assert len(s["landed"]) == s["n_keypoints"] and set(s["landed"]) <= roles
+            for k, role in enumerate(s["landed"]):
+                landed[(k, role)] = landed.get((k, role), 0) + 1
+    assert {(r["keypoint"], r["role"]): r["count"] for r in ex["summary"]["landed"]} == landed
     md = (tmp_path / "diagnose.md").read_text()
+    assert "What each keypoint landed on" in md
     assert "## Execution in the simulator" in md and "| failed keypoint | reason | count |" in md
     assert not ex["privileged"] and all(f"| {e['seed']} |" in md for e in ex["episodes"])
     if ex["summary"]["failures"]:

@@ -483,6 +483,87 @@ def test_config_errors(base_cfg):
         build_model(dict(base_cfg, streams=["semantic"]), PLANAR)
 
 
+def test_language_input_config_and_old_checkpoints(base_cfg, tmp_path):
+    cfg = small(model_yaml("transporter_lang_cpu"))
+    with pytest.raises(ModelConfigError, match="language_input feeds the sentence into a one-stream"):
+        build_model(dict(base_cfg, fusion=dict(base_cfg["fusion"], language_input=2)), PLANAR)
+    with pytest.raises(ModelConfigError, match=r"language_input \(or 0\) must be a positive integer"):
+        build_model(dict(cfg, fusion=dict(cfg["fusion"], language_input=-1)), PLANAR)
+    # A checkpoint written before the key existed loads, as the model of language_input: 0, also
+    # against a config that has the key (a resumed run's).
+    off = dict(cfg, fusion=dict(cfg["fusion"], language_input=0))
+    model = build_model(off, PLANAR)
+    path = save_checkpoint(tmp_path / "old.pt", model)
+    payload = torch.load(path, weights_only=False)
+    del payload["model_cfg"]["fusion"]["language_input"]
+    torch.save(payload, path)
+    for given in (None, off):
+        loaded = load_checkpoint(path, given, PLANAR if given else None).model
+        assert loaded.state_dict().keys() == model.state_dict().keys()
+    with pytest.raises(CheckpointError, match="fusion.language_input: checkpoint 0 vs expected 2"):
+        load_checkpoint(path, dict(cfg, fusion=dict(cfg["fusion"], language_input=2)))
+
+
+@pytest.mark.parametrize("variant", ["transporter_lang_cpu", "transporter_lang_cpu_sixdof"])
+def test_language_input_trains_and_reads_the_sentence(variant):
+    """With language_input maps (bf16, both query rotations): the loss backpropagates into the
+    match's sentence queries, and the input maps change with the instruction."""
+    cfg = small(model_yaml(variant))
+    cfg = dict(cfg, precision="bf16", fusion=dict(cfg["fusion"], language_input=3))
+    model = build_model(cfg, SIXDOF)
+    net = model.decoder.attention.net.spatial
+    assert net.stem[0].in_channels == 4 + 3
+    batch = make_batch(model, 2, 3)
+    total, _ = model.loss(batch)
+    total.backward()
+    assert torch.isfinite(total) and net.match.query.weight.grad.abs().sum() > 0
+    x = torch.rand(2, 4, 16, 8)
+    lang = model.language(["put the red blocks in a blue bowl", "put the green blocks in a gray bowl"])
+    maps = net.match(x, lang)
+    assert maps.shape == (2, 3, 16, 8) and not torch.allclose(maps, net.match(x, lang.flip(0)))
+
+
+def test_language_match_learns_which_pixels_a_word_names():
+    """LanguageMatch alone, trained on scenes of coloured pixels with one word per colour, ranks the
+    named colour's pixels above all others on new scenes, and another colour's when given that
+    colour's word: what it learns is a colour-word map, not a scene."""
+    from cliport6d.models.fusion import LanguageMatch
+
+    torch.manual_seed(0)
+    palette = torch.rand(5, 3)
+    words = torch.randn(5, 12)  # one sentence embedding per colour word
+
+    def scenes(n: int, g: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        idx = torch.randint(0, 5, (n, 8, 8), generator=g)
+        return torch.cat([palette[idx].permute(0, 3, 1, 2), torch.rand(n, 1, 8, 8, generator=g)], 1), idx  # RGB + height
+
+    def separated(x: torch.Tensor, idx: torch.Tensor, word: torch.Tensor) -> float:
+        """Fraction of scenes holding the named colour where every pixel of it outscores every other."""
+        with torch.no_grad():
+            score = match(x, words[word])[:, 0]
+        named = idx == word[:, None, None]
+        low_named = torch.where(named, score, torch.inf).flatten(1).min(1).values
+        high_other = torch.where(named, -torch.inf, score).flatten(1).max(1).values
+        present = named.flatten(1).any(1)
+        return float((low_named > high_other)[present].float().mean())
+
+    match = LanguageMatch(4, 12, k=1)
+    opt = torch.optim.Adam(match.parameters(), lr=1e-2)
+    g = torch.Generator().manual_seed(1)
+    for _ in range(300):
+        x, idx = scenes(32, g)
+        word = idx[:, 0, 0]  # the word names a colour present in the scene
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(match(x, words[word])[:, 0], (idx == word[:, None, None]).float())
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    x, idx = scenes(64, torch.Generator().manual_seed(2))
+    word = idx[:, 0, 0]
+    assert separated(x, idx, word) > 0.95
+    # The same scenes with another word: that word's pixels come first instead.
+    assert separated(x, idx, (word + 1) % 5) > 0.95
+
+
 # ------------------------------------------------------------------------------------------------
 # Weights
 # ------------------------------------------------------------------------------------------------

@@ -69,3 +69,33 @@ def test_unseen_variant_uses_unseen_colours_at_test(envs):
 def test_unknown_task_names_the_registry():
     with pytest.raises(KeyError, match="put-blocks-in-bowls-seen-colors"):
         make_task("no-such-task")
+
+
+def test_object_roles_tell_what_a_keypoint_lands_on(envs):
+    """The oracle's pick lands on a block to move and its place on a goal bowl; a keypoint at a
+    distractor lands on that distractor; one far from every object on nothing."""
+    from cliport6d.diagnose import landing
+
+    env = envs("put-blocks-in-bowls-seen-colors")
+    u = env.unwrapped
+    for seed in range(20):  # one with both distractor kinds
+        env.reset(seed=seed)
+        roles = u.object_roles()
+        if roles["distractor block"] and roles["distractor bowl"]:
+            break
+    else:
+        pytest.fail("no seed in 0-19 has both a distractor block and a distractor bowl")
+    described = [a.name for v in roles.values() for a in v]
+    assert len(described) == len(set(described)) == len(u.blocks) + len(u.bowls) + len(u.distractors)
+    action = u.oracle()
+    assert landing(u, action.keypoints[0].position[:2]) == "block to move"
+    assert landing(u, action.keypoints[-1].position[:2]) == "goal bowl"
+    for role in ("distractor block", "distractor bowl"):
+        assert landing(u, actor_pose(roles[role][0]).position[:2]) == role
+    assert landing(u, np.array([5.0, 5.0])) == "nothing"
+    # Once the block is in a bowl, a keypoint there is at that bowl, not at a block to move.
+    block = min(u.blocks, key=lambda b: np.linalg.norm(actor_pose(b).position[:2] - action.keypoints[0].position[:2]))
+    assert Executor(env).execute(action).ok and u._placed()[u.blocks.index(block)]
+    assert block not in u.object_roles()["block to move"]
+    assert landing(u, actor_pose(block).position[:2]) == "goal bowl"
+    assert landing(envs("packing-shapes").unwrapped, np.zeros(2)) is None  # objects not described

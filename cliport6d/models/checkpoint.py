@@ -18,7 +18,7 @@ import torch
 
 from cliport6d.io import atomic_path
 from cliport6d.models.cliport import CLIPort6D, build_model
-from cliport6d.models.config import MODE_KEYS, to_dict
+from cliport6d.models.config import MODE_KEYS, to_dict, with_later_keys
 from cliport6d.models.errors import CheckpointError
 
 FORMAT = "cliport6d.model/1"
@@ -94,6 +94,8 @@ def load_checkpoint(path: str | os.PathLike, model_cfg: Any = None, mode_cfg: An
         given = to_dict(given)
         if what == "mode":  # only the keys the model reads; the mode config holds others too
             given = {k: v for k, v in given.items() if k in MODE_KEYS}
+        else:  # a checkpoint older than an option matches a config that leaves it at the old behaviour
+            stored, given = with_later_keys(stored), with_later_keys(given)
         diffs = _diff(stored, given)
         if diffs:
             raise CheckpointError(f"checkpoint {path} was built for another {what} config: " + "; ".join(diffs[:8]))

@@ -1,7 +1,9 @@
 """Model config checking and its merge with the mode config.
 
 The model config (Hydra group ``model``, one yaml per variant under ``configs/model/``) holds every
-architectural option; nothing here supplies defaults, so the yaml is the one source of the values.
+architectural option; the yaml is the one source of the values. The one exception is
+:data:`LATER_KEYS`: options added after checkpoints were written, filled in (with the value that
+reproduces the older model) only where a stored config lacks them.
 The mode config (``configs/mode/*.yaml``) owns the geometry and the discretisation the labels use:
 ``heightmap`` (-> :class:`~cliport6d.geometry.HeightmapSpec`), ``sixdof``, ``max_keypoints``,
 ``n_rotations``, ``roll_pitch_bins`` (together a :class:`cliport6d.data.labels.LabelSpec`). Model
@@ -43,8 +45,17 @@ _SECTIONS = {
     "input": {"blank_image", "blank_instruction"},
     "loss_weights": set(LOSS_TERMS),
 }
-# Keys a section may lack: checkpoints written before them load with the old behaviour (0: off).
-_OPTIONAL_KEYS = {"fusion": {"language_input"}}
+# Keys added after checkpoints were written -> the value that builds the model those checkpoints hold.
+LATER_KEYS = {"fusion": {"language_input": 0}}
+
+
+def with_later_keys(model_cfg: Mapping[str, Any]) -> dict:
+    """``model_cfg`` (a plain dict) with any :data:`LATER_KEYS` it lacks filled in."""
+    out = dict(model_cfg)
+    for section, keys in LATER_KEYS.items():
+        if isinstance(out.get(section), Mapping):
+            out[section] = {**keys, **out[section]}
+    return out
 
 
 def to_dict(cfg: Any) -> dict:
@@ -132,7 +143,7 @@ MODE_KEYS = ("heightmap", "sixdof", "max_keypoints", "n_rotations", "roll_pitch_
 
 def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     """Check ``model_cfg`` and merge the mode's geometry and 6-DoF switches into :class:`Settings`."""
-    m = to_dict(model_cfg)
+    m = with_later_keys(to_dict(model_cfg))
     mode = {k: v for k, v in to_dict(mode_cfg).items() if k in MODE_KEYS}
     _check_keys(m, _TOP, "model config", optional=_OPTIONAL_SECTIONS)
     streams = m["streams"]
@@ -146,7 +157,7 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     for name in sorted(needed):
         if not isinstance(m.get(name), Mapping):
             raise ModelConfigError(f"model.{name} must be a section (mapping) when model.streams = {streams}")
-        _check_keys(m[name], _SECTIONS[name], f"model.{name}", _OPTIONAL_KEYS.get(name, set()))
+        _check_keys(m[name], _SECTIONS[name] | set(LATER_KEYS.get(name, ())), f"model.{name}")
     _choice(m["precision"], PRECISIONS, "model.precision")
     _choice(m["norm"], NORMS, "model.norm")
     _choice(m["fusion"]["language"], LANGUAGE_FUSIONS, "model.fusion.language")
@@ -161,8 +172,8 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
         if SEMANTIC not in streams and m["language"]["encoder"] == "clip":
             raise ModelConfigError("model.language.encoder = 'clip' shares the CLIP RN50 of the semantic stream; "
                                    "without it use minilm, transformers or hf_clip")
-    lang_input = m["fusion"].get("language_input", 0)
-    if lang_input:
+    lang_input = m["fusion"]["language_input"]
+    if lang_input != 0:
         _positive_int(lang_input, "model.fusion.language_input (or 0)")
         if SEMANTIC in streams or "language" not in m or m["language"]["encoder"] == "none":
             raise ModelConfigError("model.fusion.language_input feeds the sentence into a one-stream spatial model's "

@@ -76,10 +76,9 @@ class LanguageMatch(nn.Module):
     ``forward(x (N, C, H, W), lang (N, D)) -> (N, k, H, W)``: a two-layer 1x1 embedding ``e(x)`` of
     each pixel (``dim`` channels) dotted with ``k`` queries linear in the sentence embedding.
 
-    Why: decoder-stage FiLM gates channels deep in the network, so matching an attribute word
-    ("cyan") to the pixels that have it must be learned separately in every scene layout; a
-    per-pixel match against the raw colour and height shares one small colour/word map across all
-    pixels and scenes, which is what generalises from 100 demonstrations.
+    Why: decoder-stage FiLM gates channels deep in the network, after the encoder has mixed each
+    pixel's colour with its neighbourhood; a per-pixel match against the raw colour and height is
+    one small colour/word map shared by every pixel and scene, which few demonstrations can fit.
     """
 
     def __init__(self, in_ch: int, lang_dim: int, k: int, dim: int = 16) -> None:

@@ -4,7 +4,8 @@ Images travel as one raw ``rgbd (N, 4, H, W)`` tensor: RGB in [0, 1] and height 
 ``z_min``; each stream normalises what it reads. The spatial stream sees RGB-D, the semantic
 stream sees CLIP features of the RGB (computed once outside, so the attention and key networks
 share one pass of the frozen tower) and the sentence embedding. Without a semantic stream, a
-sentence embedding (``lang_dim``) enters the spatial stream's decoder instead.
+sentence embedding (``lang_dim``) enters the spatial stream's decoder instead, and with
+``fusion.language_input`` also its input (:class:`~cliport6d.models.fusion.LanguageMatch` maps).
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class StreamNet(nn.Module):
             SpatialStream(4, out_dim, cfg["spatial"]["widths"], cfg["spatial"]["decoder_widths"],
                           cfg["spatial"]["head_width"], cfg["norm"],
                           lang_dim if SEMANTIC not in streams else None, cfg["fusion"]["language"],
-                          cfg["fusion"].get("language_input", 0) if SEMANTIC not in streams and lang_dim else 0)
+                          cfg["fusion"]["language_input"])
             if SPATIAL in streams else None
         )
         self.semantic = None

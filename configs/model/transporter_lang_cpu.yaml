@@ -1,7 +1,7 @@
 # The model for a 2-core CPU: one Transporter ResNet stream on RGB-D with the MiniLM sentence
 # embedding fused (FiLM) into the map entering each decoder stage, as CLIPort's semantic decoder
-# fuses language; no CLIP tower (offline its weights are random: most of cliport_cpu's compute for
-# no semantics). Widths, crop and norm were chosen by benchmarks/bench_train.py and the learning
+# fuses language, and matched against every pixel for four extra input channels; no CLIP tower
+# (offline its weights are random: most of cliport_cpu's compute for no semantics). Widths, crop and norm were chosen by benchmarks/bench_train.py and the learning
 # experiments (docs/models.md, docs/benchmarks.md).
 defaults:
   - transporter
@@ -21,4 +21,5 @@ fusion:
   language: film
   attention: add
   transport: concat
+  language_input: 4          # sentence-matched input maps (LanguageMatch): put-blocks test 78.7 -> 96.0 (docs/experiments.md)
 crop_size: 32

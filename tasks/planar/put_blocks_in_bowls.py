@@ -69,6 +69,13 @@ class PutBlocksInBowls(Task):
     def instruction(self) -> str:
         return f"put the {self.episode['pick_color']} blocks in a {self.episode['place_color']} bowl"
 
+    def object_roles(self) -> dict[str, list]:
+        # A block already in a goal bowl is left out: a keypoint there is at that bowl.
+        placed = self._placed()
+        return {"block to move": [b for b, done in zip(self.blocks, placed) if not done], "goal bowl": self.bowls,
+                "distractor block": [a for a in self.distractors if a.name.startswith("block")],
+                "distractor bowl": [a for a in self.distractors if a.name.startswith("bowl")]}
+
     def _in_bowl(self, block_pose: Pose, bowl_pose: Pose) -> bool:
         d = np.linalg.norm(block_pose.position[:2] - bowl_pose.position[:2])
         return bool(d < BOWL_RADIUS - BLOCK_HALF * 0.5 and block_pose.position[2] < BOWL_HEIGHT + 2 * BLOCK_HALF)
