@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from cpu_share import CpuShare
 
+from cliport6d import cpu
 from cliport6d.io import write_json_atomic
 from cliport6d.models.blocks import Conv2d, conv2d_as_matmul
 
@@ -68,7 +69,7 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "conv.json"))
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    cpu.configure(args.threads, keep_memory=False)  # subnormals flushed, as in training
     torch.manual_seed(0)
     print("| where | input | out, k, stride | GFLOP | dtype | native fwd / bwd ms | matmul fwd / bwd ms | "
           "native / matmul GFLOP/s (fwd+bwd) | picked | faster |")

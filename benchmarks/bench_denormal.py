@@ -50,7 +50,7 @@ def worker(args: argparse.Namespace) -> dict:
     from cliport6d.data.dataset import DemoDataset, collate
     from cliport6d.data.labels import LabelSpec
     from cliport6d.models import load_checkpoint
-    from cliport6d.train import make_optimizer
+    from cliport6d.train import make_optimizer, optimizer_step
 
     # First, before torch's OpenMP workers exist: they inherit the flag when they are created.
     cpu.configure(args.threads, flush_denormal=args.worker == "flush")
@@ -72,9 +72,7 @@ def worker(args: argparse.Namespace) -> dict:
         b = collate([data.sample(int(j)) for j in rng.integers(0, len(data), args.batch)], spec)
         t0 = time.perf_counter()
         total, _ = model.loss(b)
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        opt.step()
+        optimizer_step(total, opt)
         if i > 0:  # the first step warms up oneDNN's kernels
             times.append(time.perf_counter() - t0)
     return {"times": times, "moments": moments, "step": ck.extra.get("step")}

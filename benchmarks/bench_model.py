@@ -56,6 +56,8 @@ import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 from cpu_share import CpuShare
 
+from cliport6d import cpu
+
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = {
     "loop": {"transport__correlation": "conv"},
@@ -360,8 +362,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     ap.add_argument("--worker", choices=list(VARIANTS), help=argparse.SUPPRESS)
     args = ap.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
+    # Subnormals flushed as in training; the allocator left alone, as the recorded peaks were measured.
+    cpu.configure(args.threads or None, keep_memory=False)
     if args.worker:
         print(json.dumps(worker(args.worker, args.batch, args.steps)))
         return

@@ -79,7 +79,7 @@ def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, st
     from cliport6d.data.dataset import collate
     from cliport6d.data.labels import LabelSpec
     from cliport6d.models import build_model
-    from cliport6d.train import make_optimizer
+    from cliport6d.train import make_optimizer, optimizer_step
 
     model_cfg, mode_cfg, cfg = load(model_name, mode_name)
     model_cfg = with_changes(model_cfg, overrides)
@@ -96,9 +96,7 @@ def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, st
         b = collate([augment_sample(samples[j], spec.heightmap, rng, max_rotation) for j in idx], spec)
         t1 = time.perf_counter()
         total, _ = model.loss(b)
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        opt.step()
+        optimizer_step(total, opt)
         t2 = time.perf_counter()
         if i >= 2:
             times.append(t2 - t0)

@@ -86,6 +86,18 @@ def make_optimizer(params: list[torch.nn.Parameter], cfg: DictConfig, world: int
     return torch.optim.AdamW(params, lr=lr, weight_decay=wd, fused=True)
 
 
+def optimizer_step(total: torch.Tensor, opt: torch.optim.Optimizer, params: list[torch.nn.Parameter] = (),
+                   grad_clip: float | None = None) -> None:
+    """One update from the loss ``total``: gradients cleared, backward, clipped to ``grad_clip``
+    (norm over ``params``) when set, then the optimiser's step (the training loop and the training
+    benchmarks share it, so they time the same update)."""
+    opt.zero_grad(set_to_none=True)
+    total.backward()
+    if grad_clip:
+        torch.nn.utils.clip_grad_norm_(params, float(grad_clip))
+    opt.step()
+
+
 def make_scheduler(opt: torch.optim.Optimizer, cfg: DictConfig) -> torch.optim.lr_scheduler.LambdaLR:
     warm, total = int(cfg.optim.warmup_steps), int(cfg.steps)
 
@@ -218,11 +230,7 @@ def train(cfg: DictConfig) -> Path:
         batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment),
                                              max_rotation=max_rotation)), device)
         total, parts = net(batch)
-        opt.zero_grad(set_to_none=True)
-        total.backward()
-        if cfg.optim.grad_clip:
-            torch.nn.utils.clip_grad_norm_(params, float(cfg.optim.grad_clip))
-        opt.step()
+        optimizer_step(total, opt, params, cfg.optim.grad_clip)
         sched.step()
         done = step + 1
         if rank != 0:
