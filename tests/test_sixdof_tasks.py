@@ -3,6 +3,8 @@
 (tests/test_tasks.py already runs one oracle episode per registered task, these included.)
 """
 
+import sys
+
 import numpy as np
 import pytest
 import sapien
@@ -148,6 +150,97 @@ def test_pouring_beside_the_target_fails(envs):
     assert not u.success()
     # Grasping and lifting the cup earned its partial credit, pouring nothing into the target did not.
     assert u.reward() == pytest.approx(0.4)
+
+
+# ---- picking ---------------------------------------------------------------------------------------------
+PICK = "pick-cube-color-seen-colors"
+
+
+def test_pick_instruction_names_the_target_object_and_area(envs):
+    env, _ = envs(PICK)
+    for seed in range(3):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        info = u.episode_info()
+        assert u.instruction() == f"pick up the {info['target_color']} cube and put it in the {info['target_area_color']} area"
+        assert base_color(u.objects[u.target]) == pytest.approx(rgba(info["target_color"]), abs=1e-6)
+        assert base_color(u.areas[u.target_area]) == pytest.approx(rgba(info["target_area_color"]), abs=1e-6)
+        # The named colour is unique among the objects, and no area shares an object's colour.
+        assert len(set(info["object_colors"])) == 3 and not set(info["object_colors"]) & set(info["area_colors"])
+
+
+def test_pick_unseen_variant_names_unseen_colours_at_test(envs):
+    env, _ = envs("pick-cube-color-unseen-colors", "test")
+    for i in range(3):
+        env.reset(seed=episode_seed("test", i))
+        assert set(env.unwrapped.episode_info()["object_colors"]) <= set(UNSEEN_COLORS)
+    env, _ = envs("pick-cube-color-unseen-colors", "train")
+    env.reset(seed=0)
+    assert set(env.unwrapped.episode_info()["object_colors"]) <= set(SEEN_COLORS)
+
+
+def test_pick_size_shape_and_relative_name_the_right_object(envs):
+    env, _ = envs("pick-cube-size")
+    asked = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        info = u.episode_info()
+        asked.add(info["target_size"])
+        assert u.instruction().startswith(f"pick up the {info['target_size']} cube and")
+        big, small = (info["object_sizes"][i] for i in (0, 1)) if info["target_size"] == "larger" else \
+            (info["object_sizes"][i] for i in (1, 0))
+        assert big > small + 0.01
+        assert base_color(u.objects[0]) == pytest.approx(base_color(u.objects[1]), abs=1e-6)  # size is the only cue
+    assert asked == {"larger", "smaller"}
+    env, _ = envs("pick-cube-shape")
+    for seed in range(3):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        words = u.episode_info()["object_words"]
+        assert len(set(words)) == 3 and u.instruction().startswith(f"pick up the {words[0]} and")
+        shape_words = sys.modules[type(u).__module__].SHAPE_WORDS  # the task file's table (loaded by the registry)
+        assert shape_words[u.specs[u.target].name] == words[0]
+    env, _ = envs("pick-cube-relative")
+    for seed in range(6):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        info = u.episode_info()
+        ys = sorted(actor_pose(o).position[1] for o in u.objects)
+        ref_y, target_y = actor_pose(u.objects[1]).position[1], actor_pose(u.objects[u.target]).position[1]
+        assert base_color(u.objects[1]) == pytest.approx(rgba(info["reference_color"]), abs=1e-6)
+        assert ref_y == ys[1] and (target_y > ref_y) == (info["side"] == "left") and min(np.diff(ys)) >= u.MIN_GAP
+
+
+def test_pick_state_is_read_from_the_simulator(envs):
+    env, ex = envs(PICK)
+    env.reset(seed=2)
+    u = env.unwrapped
+    assert not any(u.in_area(o, a) for o in range(3) for a in range(2)) and u.reward() == 0.0
+    (c0, yaw0), (c1, _) = u.area_poses
+    obj = u.objects[u.target]
+    obj.set_pose(sapien.Pose(p=[*c0, 0.004], q=[1, 0, 0, 0]))
+    ex.hold(0.3)
+    assert u.in_area(u.target, 0) and not u.in_area(u.target, 1) and u.success()
+    # 6 cm out along the area's own x axis (it is turned by yaw0): off the board's inner part.
+    out = c0 + 0.065 * np.array([np.cos(yaw0), np.sin(yaw0)])
+    obj.set_pose(sapien.Pose(p=[*out, 0.004], q=[1, 0, 0, 0]))
+    ex.hold(0.3)
+    assert not u.in_area(u.target, 0) and not u.success()
+
+
+def test_picking_the_wrong_object_or_area_fails(envs):
+    env, ex = envs(PICK)
+    env.reset(seed=0)
+    u = env.unwrapped
+    res = ex.execute(u.move_action(1, u.target_area))  # a distractor into the named area
+    assert res.ok, res.reason
+    assert u.in_area(1, u.target_area) and not u.success() and u.reward() == 0.0
+    env.reset(seed=0)
+    res = ex.execute(u.move_action(u.target, 1))  # the named object into the other area
+    assert res.ok, res.reason
+    assert u.in_area(u.target, 1) and not u.success()
+    assert u.reward() == pytest.approx(0.5)  # grasped and lifted: partial credit only
 
 
 # ---- drawers ---------------------------------------------------------------------------------------------

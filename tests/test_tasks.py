@@ -99,3 +99,9 @@ def test_object_roles_tell_what_a_keypoint_lands_on(envs):
     assert block not in u.object_roles()["block to move"]
     assert landing(u, actor_pose(block).position[:2]) == "goal bowl"
     assert landing(envs("packing-shapes").unwrapped, np.zeros(2)) is None  # objects not described
+    env = envs("stack-block-pyramid-seq-seen-colors")
+    env.reset(seed=0)
+    u = env.unwrapped
+    action = u.oracle()
+    assert landing(u, action.keypoints[0].position[:2]) == "block to place"
+    assert landing(u, action.keypoints[-1].position[:2]) == "stand"  # the first block goes on the stand

@@ -86,6 +86,11 @@ class StackBlockPyramidSeq(Task):
                 return i
         return len(self.blocks)
 
+    def object_roles(self) -> dict[str, list]:
+        k = self.progress()
+        return {"block to place": self.blocks[k:k + 1], "placed block": self.blocks[:k], "other block": self.blocks[k + 1:],
+                "stand": [self.stand]}
+
     def instruction(self) -> str:
         k = self.progress()
         return self.lang_goals[k] if k < len(self.lang_goals) else "done stacking block pyramid."

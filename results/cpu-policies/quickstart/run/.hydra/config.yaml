@@ -43,6 +43,7 @@ model:
     language: film
     attention: add
     transport: concat
+    language_input: 4
   n_rotations: null
   crop_size: 32
   transport:
