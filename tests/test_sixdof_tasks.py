@@ -3,8 +3,6 @@
 (tests/test_tasks.py already runs one oracle episode per registered task, these included.)
 """
 
-import sys
-
 import numpy as np
 import pytest
 import sapien
@@ -12,6 +10,7 @@ import torch
 
 from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS, rgba
 from cliport6d.sim import particles as P
+from cliport6d.sim.named_objects import SHAPE_WORDS
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.robot import Executor
 from cliport6d.task import episode_seed, make_task
@@ -199,8 +198,7 @@ def test_pick_size_shape_and_relative_name_the_right_object(envs):
         u = env.unwrapped
         words = u.episode_info()["object_words"]
         assert len(set(words)) == 3 and u.instruction().startswith(f"pick up the {words[0]} and")
-        shape_words = sys.modules[type(u).__module__].SHAPE_WORDS  # the task file's table (loaded by the registry)
-        assert shape_words[u.specs[u.target].name] == words[0]
+        assert SHAPE_WORDS[u.specs[u.target].name] == words[0]
     env, _ = envs("pick-cube-relative")
     for seed in range(6):
         env.reset(seed=seed)
@@ -240,6 +238,69 @@ def test_picking_the_wrong_object_or_area_fails(envs):
     res = ex.execute(u.move_action(u.target, 1))  # the named object into the other area
     assert res.ok, res.reason
     assert u.in_area(u.target, 1) and not u.success()
+    assert u.reward() == pytest.approx(0.5)  # grasped and lifted: partial credit only
+
+
+# ---- stacking ----------------------------------------------------------------------------------------------
+STACK = "stack-cubes-color-seen-colors"
+
+
+def test_stack_instruction_names_both_objects(envs):
+    env, _ = envs(STACK)
+    for seed in range(3):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        colours = u.episode_info()["object_colors"]
+        assert u.instruction() == f"stack the {colours[u.target]} cube on the {colours[u.base]} cube"
+        assert base_color(u.objects[u.target]) == pytest.approx(rgba(colours[u.target]), abs=1e-6)
+        assert base_color(u.objects[u.base]) == pytest.approx(rgba(colours[u.base]), abs=1e-6)
+    env, _ = envs("stack-cubes-size")
+    asked = set()
+    for seed in range(6):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        words = u.episode_info()["object_size_words"]
+        asked.add(words[0])
+        assert u.instruction() == f"stack the {words[0]} cube on the {words[1]} cube"
+        assert (u.specs[u.target].radius > u.specs[u.base].radius) == (words[0] == "larger")
+    assert asked == {"larger", "smaller"}
+    env, _ = envs("stack-cubes-relative")
+    for seed in range(4):
+        env.reset(seed=seed)
+        u = env.unwrapped
+        info = u.episode_info()
+        assert u.instruction() == (f"stack the cube to the {info['side']} of the {info['reference_color']} cube "
+                                   f"on the {info['reference_color']} cube")
+        side = actor_pose(u.objects[u.target]).position[1] > actor_pose(u.objects[u.base]).position[1]
+        assert side == (info["side"] == "left")
+
+
+def test_stack_state_is_read_from_the_simulator(envs):
+    env, ex = envs(STACK)
+    env.reset(seed=1)
+    u = env.unwrapped
+    assert not u.stacked(u.target, u.base) and u.reward() == 0.0
+    below = actor_pose(u.objects[u.base]).position
+    top = u.objects[u.target]
+    top.set_pose(sapien.Pose(p=[below[0], below[1], below[2] + u.specs[u.base].height + 0.002], q=[1, 0, 0, 0]))
+    ex.hold(0.4)
+    assert u.stacked(u.target, u.base) and u.success()
+    top.set_pose(sapien.Pose(p=[below[0] + 0.025, below[1], below[2] + u.specs[u.base].height + 0.002], q=[1, 0, 0, 0]))
+    ex.hold(0.4)
+    assert not u.success()  # 2.5 cm off centre (it may rest tilted on the edge or fall off)
+
+
+def test_stacking_the_wrong_object_fails(envs):
+    env, ex = envs(STACK)
+    env.reset(seed=0)
+    u = env.unwrapped
+    res = ex.execute(u.stack_action(2, u.base))  # the distractor onto the goal cube
+    assert res.ok, res.reason
+    assert u.stacked(2, u.base) and not u.success() and u.reward() == 0.0
+    env.reset(seed=0)
+    res = ex.execute(u.stack_action(u.target, 2))  # the named cube onto the distractor
+    assert res.ok, res.reason
+    assert u.stacked(u.target, 2) and not u.success()
     assert u.reward() == pytest.approx(0.5)  # grasped and lifted: partial credit only
 
 

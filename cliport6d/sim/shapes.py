@@ -485,6 +485,12 @@ class Layout:
                 return c, yaw
         raise ValueError(f"no room for a rectangle of half-sizes {half.tolist()} (radius {r:.3f})")
 
+    def copy(self) -> "Layout":
+        """A layout holding what this one holds, to try placements on without changing this one."""
+        out = Layout(self.x_range, self.y_range, self.max_reach)
+        out.discs, out.rects, out.grasps = list(self.discs), list(self.rects), list(self.grasps)
+        return out
+
     def add_disc(self, xy, r: float) -> None:
         self.discs.append((np.asarray(xy, dtype=np.float64), float(r)))
 

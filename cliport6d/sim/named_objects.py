@@ -1,0 +1,168 @@
+"""Loose objects named the ways VLMbench's attribute variants name them, and moving them top-down.
+
+VLMbench varies each task family by how the instruction names an object: by colour (seen or unseen
+colours), by size, by shape, or by its position relative to another object. Each of those is a
+mixin here (:class:`ByColour`, :class:`BySize`, :class:`ByShape`, :class:`ByRelative`) that
+chooses a task's loose objects, lays them out and says what the instruction calls each one; a task
+family combines one with its goal (an area in pick-cube, another object in stack-cubes).
+
+Objects are ordered: index 0 is the object to move, index 1 the second object the instruction
+names (the goal object, or the reference of a relative phrase), the rest are distractors.
+:func:`top_down_move` is the 6-keypoint pick-and-place both families' oracles emit.
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
+from cliport6d.colors import SEEN_COLORS, goal_colors
+from cliport6d.sim.objects import actor_pose
+from cliport6d.sim.shapes import GRASP_BELOW_TOP, Layout, ShapeSpec, choose_grasp, make_shape, rot2
+
+CUBE = 0.04                 # metres: the colour and relative variants' cubes
+SIZES = {"smaller": 0.03, "larger": 0.05}
+SHAPE_HEIGHT = 0.03
+# Shape (cliport6d.sim.shapes name) -> what the instruction calls the object.
+SHAPE_WORDS = {"square": "cube", "circle": "cylinder", "triangle": "triangular prism", "star": "star",
+               "plus": "cross", "pentagon": "pentagon", "hexagon": "hexagon", "diamond": "diamond"}
+ABOVE = 0.08                # the approach keypoint above a grasp
+CARRY_Z = 0.14              # TCP height while carrying: the held object clears every other object
+DROP = 0.006                # release this far above the resting height
+LIFTED = 0.03               # metres above its start that count as lifted (partial credit)
+
+
+def cube(side: float) -> ShapeSpec:
+    """A cube ``side`` wide: cliport6d's "square" footprint scaled to that side."""
+    return make_shape("square", side, scale=side / 0.9)
+
+
+class ByColour:
+    """Three cubes of distinct colours, named by colour. The colours come from the variant's goal
+    colours for the split, so an unseen variant's val / test objects have colours never trained on."""
+
+    n_objects = 3
+
+    def _objects(self, rng) -> tuple[list[ShapeSpec], list[str], list[str]]:
+        """(shape specs, colours, words) of the objects, in the module's order."""
+        colours = rng.choice(list(goal_colors(self.variant, self.split)), self.n_objects, replace=False).tolist()
+        return [cube(CUBE)] * self.n_objects, colours, ["cube"] * self.n_objects
+
+    def _place_objects(self, rng, layout: Layout, specs: Sequence[ShapeSpec]) -> list[tuple[np.ndarray, float]]:
+        """``(xy, yaw)`` per object; the object to move keeps its fingers' way clear."""
+        return [layout.place_object(rng, s.radius, s.grasp if i == 0 else None, margin=0.02) for i, s in enumerate(specs)]
+
+    def _naming(self) -> dict:
+        """What the episode's metadata records of how the objects are named."""
+        return {"target_color": self.episode["object_colors"][0]}
+
+    def phrase(self, i: int) -> str:
+        """What the instruction calls object ``i``."""
+        return f"{self.episode['object_colors'][i]} cube"
+
+
+class BySize(ByColour):
+    """Two cubes of one seen colour, 3 cm and 5 cm wide (size is the only cue): "the larger cube",
+    "the smaller cube"."""
+
+    n_objects = 2
+
+    def _objects(self, rng):
+        colour = str(rng.choice(list(SEEN_COLORS)))
+        which = str(rng.choice(sorted(SIZES)))
+        other = next(k for k in SIZES if k != which)
+        self._sizes = [which, other]
+        return [cube(SIZES[which]), cube(SIZES[other])], [colour] * 2, ["cube"] * 2
+
+    def _naming(self) -> dict:
+        return {"target_size": self._sizes[0], "object_size_words": list(self._sizes)}
+
+    def phrase(self, i: int) -> str:
+        return f"{self.episode['object_size_words'][i]} cube"
+
+
+class ByShape(ByColour):
+    """Three 3 cm tall prisms of distinct shapes (from ``SHAPE_WORDS``, about 5 cm across) in
+    distinct seen colours, named by shape."""
+
+    def _objects(self, rng):
+        names = rng.choice(sorted(SHAPE_WORDS), self.n_objects, replace=False).tolist()
+        colours = rng.choice(list(SEEN_COLORS), self.n_objects, replace=False).tolist()
+        return [make_shape(n, SHAPE_HEIGHT) for n in names], colours, [SHAPE_WORDS[n] for n in names]
+
+    def _naming(self) -> dict:
+        return {"target_shape": self.episode["object_words"][0]}
+
+    def phrase(self, i: int) -> str:
+        return self.episode["object_words"][i]
+
+
+class ByRelative(ByColour):
+    """Three cubes of distinct seen colours spread along y (consecutive centres at least
+    ``MIN_GAP`` apart, so the neighbour on either side is unambiguous); the object to move is the
+    left or right neighbour of the middle one (the reference), which is named by colour. Left and
+    right are the robot's: it stands at -x facing +x, so its left is +y."""
+
+    MIN_GAP = 0.08
+
+    def _objects(self, rng):
+        colours = rng.choice(list(SEEN_COLORS), self.n_objects, replace=False).tolist()
+        return [cube(CUBE)] * self.n_objects, colours, ["cube"] * self.n_objects
+
+    def _place_objects(self, rng, layout: Layout, specs):
+        for _ in range(200):
+            trial = layout.copy()
+            placed = [trial.place_object(rng, s.radius, s.grasp, margin=0.02) for s in specs]
+            if np.diff(np.sort([xy[1] for xy, _ in placed])).min() >= self.MIN_GAP:
+                break
+        else:
+            raise RuntimeError(f"{type(self).__name__}: no layout with the cubes spread along y in 200 tries")
+        layout.discs, layout.grasps = trial.discs, trial.grasps
+        order = np.argsort([xy[1] for xy, _ in placed])  # right (-y) to left (+y)
+        self._side = str(rng.choice(["left", "right"]))
+        target = order[2] if self._side == "left" else order[0]
+        rest = [i for i in range(3) if i not in (target, order[1])]
+        return [placed[i] for i in (target, order[1], *rest)]  # to move, reference, the other
+
+    def _naming(self) -> dict:
+        return {"side": self._side, "reference_color": self.episode["object_colors"][1]}
+
+    def phrase(self, i: int) -> str:
+        if i == 0:
+            return f"cube to the {self.episode['side']} of the {self.episode['reference_color']} cube"
+        return super().phrase(i)
+
+
+def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
+                  obstacles: Sequence[tuple[np.ndarray, float]] = ()) -> KeypointSequence:
+    """Pick ``obj`` (an actor of shape ``spec``) top-down and put it down with its origin at
+    ``place_xy`` and its base ``rest_z`` above the table, keeping its yaw. 6 keypoints: above the
+    grasp, grasp (close), lift to ``CARRY_Z``, above the place, release ``DROP`` above the rest
+    height (open), rise. ``obstacles``: (xy, radius) the open fingers should clear at the pick."""
+    pose = actor_pose(obj)
+    yaw = float(pose.euler[2])
+    g = spec.grasp
+    grasp_xy = pose.position[:2] + rot2(yaw) @ g.xy
+    pick_yaw, place_yaw = choose_grasp(grasp_xy, [(yaw + g.yaw, yaw + g.yaw)], obstacles)
+    grasp_z = pose.position[2] + spec.height - GRASP_BELOW_TOP
+    place_xy = np.asarray(place_xy, dtype=np.float64) + rot2(yaw) @ g.xy
+    release_z = rest_z + DROP + spec.height - GRASP_BELOW_TOP
+    pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
+    kp = Keypoint.from_euler
+    return KeypointSequence((
+        kp([*grasp_xy, grasp_z + ABOVE], pick, gripper=GRIPPER_OPEN),
+        kp([*grasp_xy, grasp_z], pick, gripper=GRIPPER_CLOSED),
+        kp([*grasp_xy, CARRY_Z], pick, gripper=GRIPPER_CLOSED),
+        kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_CLOSED),
+        kp([*place_xy, release_z], place, gripper=GRIPPER_OPEN),
+        kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_OPEN),
+    ))
+
+
+def lifted_by_gripper(agent, obj, start_z: float) -> bool:
+    """``obj`` is held ``LIFTED`` above ``start_z`` by the gripper (read from the simulator)."""
+    if actor_pose(obj).position[2] < start_z + LIFTED:
+        return False
+    return bool(agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])
