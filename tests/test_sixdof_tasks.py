@@ -400,3 +400,46 @@ def test_door_angle_is_read_from_the_simulator(envs):
     cb.set_angle(1.0)
     ex.hold(0.2)
     assert u.success()
+
+
+def test_close_door_starts_open_and_scores_the_angle_it_reaches(envs):
+    env, ex = envs("close-door")
+    env.reset(seed=3)
+    u = env.unwrapped
+    start = u.door_angle()
+    assert u.instruction() == "close the door" and np.deg2rad(29) < start < np.deg2rad(46)
+    assert u.episode_info()["start_angle"] == pytest.approx(start, abs=0.02) and u.reward() == 0.0
+    u.cupboard.set_angle(start + 0.4)  # the wrong way: wider open
+    ex.hold(0.2)
+    assert u.reward() == 0.0 and not u.success()
+    u.cupboard.set_angle(np.deg2rad(20))
+    ex.hold(0.2)
+    assert 0.0 < u.reward() < 1.0  # part of the way
+    u.cupboard.set_angle(np.deg2rad(5))
+    ex.hold(0.2)
+    assert u.success()
+
+
+def test_door_variants_are_other_articulations(envs):
+    sizes = {}
+    for name, word in (("open-door", "door"), ("open-door-microwave", "microwave"), ("open-door-fridge", "fridge")):
+        env, ex = envs(name)
+        sides = set()
+        for seed in range(6):
+            env.reset(seed=seed)
+            sides.add(env.unwrapped.episode_info()["hinge_side"])
+        u = env.unwrapped
+        assert u.instruction() == f"open the {word}" and u.door_angle() == pytest.approx(0.0, abs=1e-4)
+        s = u.cupboard.spec
+        sizes[name] = (s.width, s.height)
+        # The handle the oracle aims at is the simulated door link's, on the free edge.
+        assert np.linalg.norm(u.cupboard.handle_position() - u.cupboard.hinge()) > s.width / 2
+        u.cupboard.set_angle(0.9)
+        ex.hold(0.2)
+        assert u.door_angle() == pytest.approx(0.9, abs=0.02) and u.success()
+        if name == "open-door-microwave":
+            assert sides == {"left"}  # hinged on the robot's left, as microwaves are
+        else:
+            assert sides == {"left", "right"}
+    assert len(set(sizes.values())) == 3
+    assert sizes["open-door-fridge"][1] > sizes["open-door"][1] > sizes["open-door-microwave"][1]
