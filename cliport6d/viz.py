@@ -67,6 +67,34 @@ def draw_keypoints(rgb: np.ndarray, rcs: Sequence[Sequence[int]], yaws: Sequence
     return out
 
 
+def keypoint_map(color: np.ndarray, spec, action, scale: int = 2) -> np.ndarray:
+    """A fused (H, W, 3) uint8 colour map on heightmap ``spec``, enlarged ``scale`` times, with the
+    keypoints of ``action`` (a ``KeypointSequence``) drawn as numbered circles with a yaw tick."""
+    big = np.repeat(np.repeat(color, scale, 0), scale, 1)
+    rcs = [(spec.world_to_pixel(kp.position) + 0.5) * scale for kp in action]
+    return draw_keypoints(big, rcs, [kp.euler[2] for kp in action], radius=3 * scale)
+
+
+def tile(images: Sequence[np.ndarray], captions: Sequence[Sequence[str]], cols: int, pad: int = 8,
+         line_height: int = 14) -> np.ndarray:
+    """(H, W, 3) uint8 images on a white grid of ``cols`` columns, each with its caption lines below."""
+    import cv2
+
+    h = max(im.shape[0] for im in images)
+    w = max(im.shape[1] for im in images)
+    n_lines = max(len(c) for c in captions)
+    cell_h = h + pad + n_lines * line_height
+    rows = -(-len(images) // cols)
+    out = np.full((rows * cell_h + pad, cols * (w + pad) + pad, 3), 255, dtype=np.uint8)
+    for i, (im, cap) in enumerate(zip(images, captions)):
+        y, x = pad + (i // cols) * cell_h, pad + (i % cols) * (w + pad)
+        out[y:y + im.shape[0], x:x + im.shape[1]] = im
+        for k, line in enumerate(cap):
+            cv2.putText(out, line, (x, y + h + (k + 1) * line_height), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (20, 20, 20), 1,
+                        lineType=cv2.LINE_AA)
+    return out
+
+
 def save_png(path: str | Path, img: np.ndarray, scale: int = 1) -> Path:
     """Write a uint8 image, optionally enlarged by an integer factor (nearest neighbour)."""
     import imageio.v2 as imageio

@@ -13,7 +13,6 @@ import time
 from pathlib import Path
 
 import hydra
-import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from cliport6d.sim.cameras import CONFIG_DIR
@@ -47,9 +46,7 @@ def main(cfg: DictConfig) -> None:
         action = u.oracle()
         (out / "instruction.txt").write_text(u.instruction() + "\n")
         if action is not None:
-            big = np.repeat(np.repeat(td.color, scale, 0), scale, 1)
-            rcs = [(spec.world_to_pixel(kp.position) + 0.5) * scale for kp in action]
-            viz.save_png(out / "fused_oracle.png", viz.draw_keypoints(big, rcs, [kp.euler[2] for kp in action], radius=3 * scale))
+            viz.save_png(out / "fused_oracle.png", viz.keypoint_map(td.color, spec, action, scale))
         print(f"instruction: {u.instruction()}; oracle: {0 if action is None else len(action)} keypoints")
     env.close()
     print(f"capture of {len(obs.views)} cameras: {t_capture * 1e3:.0f} ms; pictures in {out.resolve()}")

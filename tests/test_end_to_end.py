@@ -108,11 +108,27 @@ def test_log_level_option_sets_the_root_logger():
     from cliport6d.sim.cameras import CONFIG_DIR
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        for name in ("train", "eval", "demos", "diagnose", "show_obs"):
+        for name in ("train", "eval", "demos", "diagnose", "show_obs", "gallery"):
             c = compose(name, return_hydra_config=True)
             assert c.hydra.job_logging.root.level == "WARNING", name
         c = compose("eval", overrides=["log_level=INFO"], return_hydra_config=True)
         assert OmegaConf.to_container(c.hydra.job_logging.root, resolve=True)["level"] == "INFO"
+
+
+def test_gallery_tiles_each_task_with_its_instruction(tmp_path):
+    import imageio.v2 as imageio
+
+    out = tmp_path / "gallery.png"
+    p = run("gallery.py", "task=[stack-cubes-size,close-door]", "cols=2", "scale=1", f"out={out}",
+            "camera.width=64", "camera.height=64")
+    assert "2 tasks" in p.stdout
+    img = imageio.imread(out)
+    cell = 128 + 8  # the sixdof map is 160 x 128 (rows x cols) at scale 1, plus the padding
+    assert img.shape[1] == 8 + 2 * cell and img.shape[0] > 160 + 8
+    # Each cell holds a fused map, not the white background.
+    for c in range(2):
+        cell_img = img[8:8 + 160, 8 + c * cell:8 + c * cell + 128]
+        assert (cell_img < 250).any(axis=-1).mean() > 0.9
 
 
 @pytest.mark.slow
