@@ -161,8 +161,18 @@ def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
     ))
 
 
-def lifted_by_gripper(agent, obj, start_z: float) -> bool:
-    """``obj`` is held ``LIFTED`` above ``start_z`` by the gripper (read from the simulator)."""
-    if actor_pose(obj).position[2] < start_z + LIFTED:
-        return False
-    return bool(agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])
+class LiftCredit:
+    """Partial credit for the object to move (``self.objects[self.target]``): ``self._lifted``
+    latches, for the rest of the episode, once the gripper holds it ``LIFTED`` above where it
+    started (read from the simulator on every step)."""
+
+    def _initialize_objects(self, rng, options):
+        self._start_z = float(actor_pose(self.objects[self.target]).position[2])
+        self._lifted = False
+
+    def observe_progress(self) -> None:
+        if getattr(self, "_lifted", True):
+            return
+        obj = self.objects[self.target]
+        if actor_pose(obj).position[2] >= self._start_z + LIFTED:
+            self._lifted = bool(self.agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])

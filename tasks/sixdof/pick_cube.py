@@ -7,7 +7,7 @@ import numpy as np
 from cliport6d.actions import KeypointSequence
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.geometry import Pose
-from cliport6d.sim.named_objects import ByColour, ByRelative, ByShape, BySize, lifted_by_gripper, top_down_move
+from cliport6d.sim.named_objects import ByColour, ByRelative, ByShape, BySize, LiftCredit, top_down_move
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import Layout, build_board, build_shape, rot2
 from cliport6d.task import Task, register_task
@@ -17,7 +17,7 @@ AREA_THICKNESS = 0.002      # ... 2 mm thick boards on the table
 IN_AREA = AREA_HALF - 0.01  # an object counts as in an area when its centre is this close to the area's centre (per axis)
 
 
-class PickCube(Task):
+class PickCube(LiftCredit, Task):
     """The pick-cube goal (an area of a named colour); the variants below choose how the object is
     named (``cliport6d.sim.named_objects``).
 
@@ -59,10 +59,6 @@ class PickCube(Task):
                         "area_colors": area_colours, "target_area_color": area_colours[0]}
         self.episode.update(self._naming())
 
-    def _initialize_objects(self, rng, options):
-        self._start_z = float(actor_pose(self.objects[self.target]).position[2])
-        self._lifted = False
-
     # ---- language, state, reward ------------------------------------------------------------------
     def instruction(self) -> str:
         return f"pick up the {self.phrase(self.target)} and put it in the {self.episode['target_area_color']} area"
@@ -74,10 +70,6 @@ class PickCube(Task):
         local = rot2(-yaw) @ (pose.position[:2] - c)
         on_board = pose.position[2] < AREA_THICKNESS + 0.01 and pose.rotation[2, 2] > 0.9
         return bool(np.all(np.abs(local) < IN_AREA) and on_board)
-
-    def observe_progress(self) -> None:
-        if not getattr(self, "_lifted", True):
-            self._lifted = lifted_by_gripper(self.agent, self.objects[self.target], self._start_z)
 
     def reward(self) -> float:
         if self.in_area(self.target, self.target_area):

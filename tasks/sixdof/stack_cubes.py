@@ -7,7 +7,7 @@ import numpy as np
 from cliport6d.actions import KeypointSequence
 from cliport6d.colors import rgba
 from cliport6d.geometry import Pose
-from cliport6d.sim.named_objects import ByColour, ByRelative, ByShape, BySize, lifted_by_gripper, top_down_move
+from cliport6d.sim.named_objects import ByColour, ByRelative, ByShape, BySize, LiftCredit, top_down_move
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import Layout, build_shape
 from cliport6d.task import Task, register_task
@@ -17,7 +17,7 @@ ON_TOP_Z = 0.008    # ... and its base this close to the lower object's top
 UPRIGHT = 0.9       # cos of the largest tilt of either object that still counts as stacked
 
 
-class StackCubes(Task):
+class StackCubes(LiftCredit, Task):
     """The stack-cubes goal: the object to move rests on top of the goal object; the variants below
     choose how both are named (``cliport6d.sim.named_objects``: index 0 moves, index 1 is the goal
     object, except in the relative variant where index 1 is the reference and also the goal).
@@ -50,10 +50,6 @@ class StackCubes(Task):
         self.episode = {"object_colors": colours, "object_words": words, "object_sizes": [float(2 * s.radius) for s in specs]}
         self.episode.update(self._naming())
 
-    def _initialize_objects(self, rng, options):
-        self._start_z = float(actor_pose(self.objects[self.target]).position[2])
-        self._lifted = False
-
     def instruction(self) -> str:
         return f"stack the {self.phrase(self.target)} on the {self.phrase(self.base)}"
 
@@ -63,10 +59,6 @@ class StackCubes(Task):
         near = np.linalg.norm(a.position[:2] - b.position[:2]) < ON_TOP_XY
         on = abs(a.position[2] - (b.position[2] + self.specs[bottom].height)) < ON_TOP_Z
         return bool(near and on and a.rotation[2, 2] > UPRIGHT and b.rotation[2, 2] > UPRIGHT)
-
-    def observe_progress(self) -> None:
-        if not getattr(self, "_lifted", True):
-            self._lifted = lifted_by_gripper(self.agent, self.objects[self.target], self._start_z)
 
     def reward(self) -> float:
         if self.stacked(self.target, self.base):
