@@ -7,24 +7,21 @@ import numpy as np
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.geometry import Pose, wrap_angle
+from cliport6d.sim.named_objects import ABOVE, CARRY_Z, SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, LiftCredit
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import (GRASP_BELOW_TOP, Layout, ShapeSpec, build_shape, choose_grasp, finger_clearance,
                                   make_shape, rect_outline, rot2)
 from cliport6d.sim.sorter import SorterGeometry, build_sorter, chamber_of
 from cliport6d.task import Task, register_task
 
-SHAPE_HEIGHT = 0.03
 # The convex shapes (cliport6d.sim.shapes names) a sorter hole is cut for -> what the instruction
-# calls the object (pick_cube.py's words for them). No triangle: its top-down grasp closes on a
-# vertex, and the prism slips or drops when the wrist turns it to a hole's yaw.
-SHAPE_WORDS = {"square": "cube", "circle": "cylinder", "pentagon": "pentagon", "hexagon": "hexagon", "diamond": "diamond"}
+# calls the object. No triangle: its top-down grasp closes on a vertex, and the prism slips or drops
+# when the wrist turns it to a hole's yaw.
+SHAPE_WORDS = {n: ALL_SHAPE_WORDS[n] for n in ("square", "circle", "pentagon", "hexagon", "diamond")}
 SORTER = SorterGeometry()   # 2 x 2 cells of 9.4 cm, top at 5.5 cm, holes 3 mm wider than their shape all round, bevelled
 SORTER_COLOR = [0.80, 0.72, 0.58, 1.0]  # light wood: none of the objects' colours
-ABOVE = 0.08                # the approach keypoint above a grasp
-CARRY_Z = 0.14              # TCP height while carrying: the held object clears the sorter and the other objects
 HOVER = 0.01                # the object's bottom this far above the plate before going in (see the oracle)
 INSERT = 0.012              # release with the object's bottom this far below the plate's top (partway in)
-LIFTED = 0.03               # metres above its start that count as lifted (partial credit)
 
 
 def _turns(yaw: float, goal: float, symmetry: float) -> list[float]:
@@ -36,7 +33,7 @@ def _turns(yaw: float, goal: float, symmetry: float) -> list[float]:
 
 
 @register_task("place-into-shape-sorter-shape")
-class ShapeSorterShape(Task):
+class ShapeSorterShape(LiftCredit, Task):
     """Put the object of the named shape into the shape sorter, through the hole of its shape.
 
     **Scene:** a static shape sorter (``cliport6d.sim.sorter``: a hollow 20 cm square box, top
@@ -107,10 +104,6 @@ class ShapeSorterShape(Task):
                         "object_colors": colours, "hole_shapes": [names[i] for i in by_cell],
                         "sorter_xy": np.round(sxy, 4).tolist(), "sorter_yaw": round(float(syaw), 4)}
 
-    def _initialize_objects(self, rng, options):
-        self._start_z = float(actor_pose(self.objects[self.target]).position[2])
-        self._lifted = False
-
     # ---- language, state, reward ------------------------------------------------------------------
     def target_phrase(self) -> str:
         return self.episode["object_words"][self.target]
@@ -128,17 +121,6 @@ class ShapeSorterShape(Task):
     def in_own_hole(self, obj: int) -> bool:
         """Object ``obj`` went through the hole of its shape."""
         return self.chamber(obj) == self.cells[obj]
-
-    def object_lifted(self) -> bool:
-        """The named object is held off the table by the gripper."""
-        obj = self.objects[self.target]
-        if actor_pose(obj).position[2] < self._start_z + LIFTED:
-            return False
-        return bool(self.agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])
-
-    def observe_progress(self) -> None:
-        if not getattr(self, "_lifted", True):
-            self._lifted = self.object_lifted()
 
     def reward(self) -> float:
         if self.in_own_hole(self.target):
@@ -217,8 +199,7 @@ class ShapeSorterRelative(ShapeSorterShape):
 
     def _place_objects(self, rng, layout: Layout, specs, obstacles):
         for _ in range(200):
-            trial = Layout(layout.x_range, layout.y_range)
-            trial.rects = list(layout.rects)
+            trial = layout.copy()
             try:
                 placed = super()._place_objects(rng, trial, specs, obstacles)
             except ValueError:
