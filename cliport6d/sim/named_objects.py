@@ -8,7 +8,7 @@ family combines one with its goal (an area in pick-cube, another object in stack
 
 Objects are ordered: index 0 is the object to move, index 1 the second object the instruction
 names (the goal object, or the reference of a relative phrase), the rest are distractors.
-:func:`top_down_move` is the 6-keypoint pick-and-place both families' oracles emit.
+:func:`pick_place` is the top-down pick-and-place the oracles of these families emit.
 """
 
 from __future__ import annotations
@@ -135,12 +135,31 @@ class ByRelative(ByColour):
         return super().phrase(i)
 
 
+def pick_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, place_xy: np.ndarray, release_z: float,
+               place_yaw: float, hover: float | None = None) -> KeypointSequence:
+    """A top-down pick and place of TCP positions and gripper yaws: above the grasp, grasp (close),
+    lift to ``CARRY_Z``, above the place, [down to ``hover`` above the release, still closed,]
+    release (open), rise: 6 keypoints, 7 with ``hover``."""
+    pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
+    kp = Keypoint.from_euler
+    stop = () if hover is None else (kp([*place_xy, release_z + hover], place, gripper=GRIPPER_CLOSED),)
+    return KeypointSequence((
+        kp([*grasp_xy, grasp_z + ABOVE], pick, gripper=GRIPPER_OPEN),
+        kp([*grasp_xy, grasp_z], pick, gripper=GRIPPER_CLOSED),
+        kp([*grasp_xy, CARRY_Z], pick, gripper=GRIPPER_CLOSED),
+        kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_CLOSED),
+        *stop,
+        kp([*place_xy, release_z], place, gripper=GRIPPER_OPEN),
+        kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_OPEN),
+    ))
+
+
 def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
                   obstacles: Sequence[tuple[np.ndarray, float]] = ()) -> KeypointSequence:
     """Pick ``obj`` (an actor of shape ``spec``) top-down and put it down with its origin at
-    ``place_xy`` and its base ``rest_z`` above the table, keeping its yaw. 6 keypoints: above the
-    grasp, grasp (close), lift to ``CARRY_Z``, above the place, release ``DROP`` above the rest
-    height (open), rise. ``obstacles``: (xy, radius) the open fingers should clear at the pick."""
+    ``place_xy`` and its base ``rest_z`` above the table, keeping its yaw (``pick_place``; the
+    release is ``DROP`` above the rest height). ``obstacles``: (xy, radius) the open fingers should
+    clear at the pick."""
     pose = actor_pose(obj)
     yaw = float(pose.euler[2])
     g = spec.grasp
@@ -148,17 +167,7 @@ def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
     pick_yaw, place_yaw = choose_grasp(grasp_xy, [(yaw + g.yaw, yaw + g.yaw)], obstacles)
     grasp_z = pose.position[2] + spec.height - GRASP_BELOW_TOP
     place_xy = np.asarray(place_xy, dtype=np.float64) + rot2(yaw) @ g.xy
-    release_z = rest_z + DROP + spec.height - GRASP_BELOW_TOP
-    pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
-    kp = Keypoint.from_euler
-    return KeypointSequence((
-        kp([*grasp_xy, grasp_z + ABOVE], pick, gripper=GRIPPER_OPEN),
-        kp([*grasp_xy, grasp_z], pick, gripper=GRIPPER_CLOSED),
-        kp([*grasp_xy, CARRY_Z], pick, gripper=GRIPPER_CLOSED),
-        kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_CLOSED),
-        kp([*place_xy, release_z], place, gripper=GRIPPER_OPEN),
-        kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_OPEN),
-    ))
+    return pick_place(grasp_xy, grasp_z, pick_yaw, place_xy, rest_z + DROP + spec.height - GRASP_BELOW_TOP, place_yaw)
 
 
 class LiftCredit:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
+from cliport6d.actions import KeypointSequence
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.named_objects import ABOVE, CARRY_Z, SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, LiftCredit
+from cliport6d.sim.named_objects import SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, LiftCredit, pick_place
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import (GRASP_BELOW_TOP, Layout, ShapeSpec, build_shape, choose_grasp, finger_clearance,
                                   make_shape, rect_outline, rot2)
@@ -156,18 +156,8 @@ class ShapeSorterShape(LiftCredit, Task):
                                            place_clearance=lambda p, q: finger_clearance(place_xy(p, q), q, others))
         grasp_z = pose.position[2] + spec.height - GRASP_BELOW_TOP
         release_z = SORTER.height - INSERT + spec.height - GRASP_BELOW_TOP
-        xy = place_xy(pick_yaw, place_yaw)
-        pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
-        kp = Keypoint.from_euler
-        return KeypointSequence((
-            kp([*grasp_xy, grasp_z + ABOVE], pick, gripper=GRIPPER_OPEN),
-            kp([*grasp_xy, grasp_z], pick, gripper=GRIPPER_CLOSED),
-            kp([*grasp_xy, CARRY_Z], pick, gripper=GRIPPER_CLOSED),
-            kp([*xy, CARRY_Z], place, gripper=GRIPPER_CLOSED),
-            kp([*xy, release_z + INSERT + HOVER], place, gripper=GRIPPER_CLOSED),
-            kp([*xy, release_z], place, gripper=GRIPPER_OPEN),
-            kp([*xy, CARRY_Z], place, gripper=GRIPPER_OPEN),
-        ))
+        return pick_place(grasp_xy, grasp_z, pick_yaw, place_xy(pick_yaw, place_yaw), release_z, place_yaw,
+                          hover=INSERT + HOVER)
 
 
 @register_task("place-into-shape-sorter-color")
