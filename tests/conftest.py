@@ -40,3 +40,23 @@ def envs():
     yield get
     for e in made.values():
         e.close()
+
+
+@pytest.fixture(scope="module")
+def task_runs():
+    """``task_runs(name, split="train")``: ``(env, Executor)`` per (task, split) for the module,
+    closed at its end: for tests that act in a task's scene."""
+    from cliport6d.sim.robot import Executor
+    from cliport6d.task import make_task
+
+    made = {}
+
+    def get(name, split="train"):
+        if (name, split) not in made:
+            env = make_task(name, split=split)
+            made[(name, split)] = (env, Executor(env))
+        return made[(name, split)]
+
+    yield get
+    for env, _ in made.values():
+        env.close()

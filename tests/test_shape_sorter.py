@@ -12,27 +12,10 @@ import sapien
 
 from cliport6d.colors import rgba
 from cliport6d.sim.objects import actor_pose
-from cliport6d.sim.robot import Executor
 from cliport6d.sim.shapes import make_shape, rot2
 from cliport6d.sim.sorter import SorterGeometry, grow_convex, plate_pieces, sorter_meshes
-from cliport6d.task import make_task
 
 SHAPE = "place-into-shape-sorter-shape"
-
-
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-
-    def get(name, split="train"):
-        if (name, split) not in made:
-            env = make_task(name, split=split)
-            made[(name, split)] = (env, Executor(env))
-        return made[(name, split)]
-
-    yield get
-    for env, _ in made.values():
-        env.close()
 
 
 def _area(p: np.ndarray) -> float:
@@ -76,8 +59,8 @@ def test_sorter_is_convex_parts_and_rejects_holes_it_cannot_hold():
 
 
 # ---- language ------------------------------------------------------------------------------------------
-def test_instruction_names_the_target_object(envs):
-    env, _ = envs(SHAPE)
+def test_instruction_names_the_target_object(task_runs):
+    env, _ = task_runs(SHAPE)
     for seed in range(3):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -88,7 +71,7 @@ def test_instruction_names_the_target_object(envs):
         # Three holes match the objects' shapes and one a shape not on the table.
         assert sorted(info["hole_shapes"]) != sorted(info["object_shapes"]) and set(info["object_shapes"]) < set(info["hole_shapes"])
         assert [info["hole_shapes"][c] for c in u.cells] == info["object_shapes"]
-    env, _ = envs("place-into-shape-sorter-color")
+    env, _ = task_runs("place-into-shape-sorter-color")
     for seed in range(3):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -96,7 +79,7 @@ def test_instruction_names_the_target_object(envs):
         assert u.instruction() == f"put the {colour} object into the shape sorter"
         assert base_color(u.objects[u.target]) == pytest.approx(rgba(colour), abs=1e-6)
         assert len(set(u.episode_info()["object_colors"])) == 3
-    env, _ = envs("place-into-shape-sorter-relative")
+    env, _ = task_runs("place-into-shape-sorter-relative")
     sides = set()
     for seed in range(6):
         env.reset(seed=seed)
@@ -111,8 +94,8 @@ def test_instruction_names_the_target_object(envs):
 
 
 # ---- state and failures --------------------------------------------------------------------------------
-def test_sorter_state_is_read_from_the_simulator(envs):
-    env, ex = envs(SHAPE)
+def test_sorter_state_is_read_from_the_simulator(task_runs):
+    env, ex = task_runs(SHAPE)
     env.reset(seed=2)
     u = env.unwrapped
     assert all(u.chamber(i) is None for i in range(3)) and u.reward() == 0.0
@@ -133,8 +116,8 @@ def test_sorter_state_is_read_from_the_simulator(envs):
     assert u.chamber(t) is None and not u.success()
 
 
-def test_inserting_the_wrong_object_fails(envs):
-    env, ex = envs(SHAPE)
+def test_inserting_the_wrong_object_fails(task_runs):
+    env, ex = task_runs(SHAPE)
     env.reset(seed=0)
     u = env.unwrapped
     wrong = next(i for i in range(3) if i != u.target)
@@ -144,8 +127,8 @@ def test_inserting_the_wrong_object_fails(envs):
     assert not u.success() and u.reward() == 0.0  # ...which earns nothing
 
 
-def test_wrong_hole_or_wrong_yaw_does_not_go_in(envs):
-    env, ex = envs(SHAPE)
+def test_wrong_hole_or_wrong_yaw_does_not_go_in(task_runs):
+    env, ex = task_runs(SHAPE)
     env.reset(seed=0)
     u = env.unwrapped
     t = u.target

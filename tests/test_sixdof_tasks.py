@@ -12,23 +12,7 @@ from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS, rgba
 from cliport6d.sim import particles as P
 from cliport6d.sim.named_objects import SHAPE_WORDS
 from cliport6d.sim.objects import actor_pose
-from cliport6d.sim.robot import Executor
-from cliport6d.task import episode_seed, make_task
-
-
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-
-    def get(name, split="train"):
-        if (name, split) not in made:
-            env = make_task(name, split=split)
-            made[(name, split)] = (env, Executor(env))
-        return made[(name, split)]
-
-    yield get
-    for env, _ in made.values():
-        env.close()
+from cliport6d.task import episode_seed
 
 
 def base_color(actor) -> list[float]:
@@ -40,8 +24,8 @@ def base_color(actor) -> list[float]:
 POUR = "pour-water-color-seen-colors"
 
 
-def test_pour_instruction_names_the_target_container(envs):
-    env, _ = envs(POUR)
+def test_pour_instruction_names_the_target_container(task_runs):
+    env, _ = task_runs(POUR)
     for seed in range(3):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -53,18 +37,18 @@ def test_pour_instruction_names_the_target_container(envs):
         assert all(np.abs(np.array(o) - rgba(colour)).max() > 1e-3 for o in others)
 
 
-def test_pour_unseen_variant_names_unseen_colours_at_test(envs):
-    env, _ = envs("pour-water-color-unseen-colors", "test")
+def test_pour_unseen_variant_names_unseen_colours_at_test(task_runs):
+    env, _ = task_runs("pour-water-color-unseen-colors", "test")
     for i in range(3):
         env.reset(seed=episode_seed("test", i))
         assert env.unwrapped.episode_info()["target_color"] in UNSEEN_COLORS
-    env, _ = envs("pour-water-color-unseen-colors", "train")
+    env, _ = task_runs("pour-water-color-unseen-colors", "train")
     env.reset(seed=0)
     assert env.unwrapped.episode_info()["target_color"] in SEEN_COLORS
 
 
-def test_pour_size_names_the_container_of_that_size(envs):
-    env, _ = envs("pour-water-size")
+def test_pour_size_names_the_container_of_that_size(task_runs):
+    env, _ = task_runs("pour-water-size")
     asked = set()
     for seed in range(6):
         env.reset(seed=seed)
@@ -79,10 +63,10 @@ def test_pour_size_names_the_container_of_that_size(envs):
     assert asked == {"larger", "smaller"}
 
 
-def test_pour_size_unseen_sizes_holds_out_the_evaluated_radii(envs):
+def test_pour_size_unseen_sizes_holds_out_the_evaluated_radii(task_runs):
     ranges = {}
     for split in ("train", "test"):
-        env, _ = envs("pour-water-size-unseen-sizes", split)
+        env, _ = task_runs("pour-water-size-unseen-sizes", split)
         u = env.unwrapped
         assert u.sizes == "unseen"
         for i in range(3):
@@ -97,8 +81,8 @@ def test_pour_size_unseen_sizes_holds_out_the_evaluated_radii(envs):
         assert mid_small <= s <= small[1] and mid_large <= l <= large[1]
 
 
-def test_pour_relative_names_the_neighbour_on_that_side(envs):
-    env, _ = envs("pour-water-relative")
+def test_pour_relative_names_the_neighbour_on_that_side(task_runs):
+    env, _ = task_runs("pour-water-relative")
     for seed in range(6):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -111,8 +95,8 @@ def test_pour_relative_names_the_neighbour_on_that_side(envs):
         assert min(np.diff(ys)) >= u.MIN_GAP
 
 
-def test_particles_are_counted_where_they_lie(envs):
-    env, ex = envs(POUR)
+def test_particles_are_counted_where_they_lie(task_runs):
+    env, ex = task_runs(POUR)
     env.reset(seed=1)
     u = env.unwrapped
     n = u.n_particles
@@ -134,8 +118,8 @@ def test_particles_are_counted_where_they_lie(envs):
     assert u.success() and u.reward() == 1.0
 
 
-def test_pouring_beside_the_target_fails(envs):
-    env, ex = envs(POUR)
+def test_pouring_beside_the_target_fails(task_runs):
+    env, ex = task_runs(POUR)
     env.reset(seed=0)
     u = env.unwrapped
     centres = [actor_pose(c).position[:2] for c in u.containers] + [actor_pose(u.cup).position[:2]]
@@ -155,8 +139,8 @@ def test_pouring_beside_the_target_fails(envs):
 PICK = "pick-cube-color-seen-colors"
 
 
-def test_pick_instruction_names_the_target_object_and_area(envs):
-    env, _ = envs(PICK)
+def test_pick_instruction_names_the_target_object_and_area(task_runs):
+    env, _ = task_runs(PICK)
     for seed in range(3):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -168,18 +152,18 @@ def test_pick_instruction_names_the_target_object_and_area(envs):
         assert len(set(info["object_colors"])) == 3 and not set(info["object_colors"]) & set(info["area_colors"])
 
 
-def test_pick_unseen_variant_names_unseen_colours_at_test(envs):
-    env, _ = envs("pick-cube-color-unseen-colors", "test")
+def test_pick_unseen_variant_names_unseen_colours_at_test(task_runs):
+    env, _ = task_runs("pick-cube-color-unseen-colors", "test")
     for i in range(3):
         env.reset(seed=episode_seed("test", i))
         assert set(env.unwrapped.episode_info()["object_colors"]) <= set(UNSEEN_COLORS)
-    env, _ = envs("pick-cube-color-unseen-colors", "train")
+    env, _ = task_runs("pick-cube-color-unseen-colors", "train")
     env.reset(seed=0)
     assert set(env.unwrapped.episode_info()["object_colors"]) <= set(SEEN_COLORS)
 
 
-def test_pick_size_shape_and_relative_name_the_right_object(envs):
-    env, _ = envs("pick-cube-size")
+def test_pick_size_shape_and_relative_name_the_right_object(task_runs):
+    env, _ = task_runs("pick-cube-size")
     asked = set()
     for seed in range(6):
         env.reset(seed=seed)
@@ -192,14 +176,14 @@ def test_pick_size_shape_and_relative_name_the_right_object(envs):
         assert big > small + 0.01
         assert base_color(u.objects[0]) == pytest.approx(base_color(u.objects[1]), abs=1e-6)  # size is the only cue
     assert asked == {"larger", "smaller"}
-    env, _ = envs("pick-cube-shape")
+    env, _ = task_runs("pick-cube-shape")
     for seed in range(3):
         env.reset(seed=seed)
         u = env.unwrapped
         words = u.episode_info()["object_words"]
         assert len(set(words)) == 3 and u.instruction().startswith(f"pick up the {words[0]} and")
         assert SHAPE_WORDS[u.specs[u.target].name] == words[0]
-    env, _ = envs("pick-cube-relative")
+    env, _ = task_runs("pick-cube-relative")
     for seed in range(6):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -210,8 +194,8 @@ def test_pick_size_shape_and_relative_name_the_right_object(envs):
         assert ref_y == ys[1] and (target_y > ref_y) == (info["side"] == "left") and min(np.diff(ys)) >= u.MIN_GAP
 
 
-def test_pick_state_is_read_from_the_simulator(envs):
-    env, ex = envs(PICK)
+def test_pick_state_is_read_from_the_simulator(task_runs):
+    env, ex = task_runs(PICK)
     env.reset(seed=2)
     u = env.unwrapped
     assert not any(u.in_area(o, a) for o in range(3) for a in range(2)) and u.reward() == 0.0
@@ -227,8 +211,8 @@ def test_pick_state_is_read_from_the_simulator(envs):
     assert not u.in_area(u.target, 0) and not u.success()
 
 
-def test_picking_the_wrong_object_or_area_fails(envs):
-    env, ex = envs(PICK)
+def test_picking_the_wrong_object_or_area_fails(task_runs):
+    env, ex = task_runs(PICK)
     env.reset(seed=0)
     u = env.unwrapped
     res = ex.execute(u.move_action(1, u.target_area))  # a distractor into the named area
@@ -245,8 +229,8 @@ def test_picking_the_wrong_object_or_area_fails(envs):
 STACK = "stack-cubes-color-seen-colors"
 
 
-def test_stack_instruction_names_both_objects(envs):
-    env, _ = envs(STACK)
+def test_stack_instruction_names_both_objects(task_runs):
+    env, _ = task_runs(STACK)
     for seed in range(3):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -254,7 +238,7 @@ def test_stack_instruction_names_both_objects(envs):
         assert u.instruction() == f"stack the {colours[u.target]} cube on the {colours[u.base]} cube"
         assert base_color(u.objects[u.target]) == pytest.approx(rgba(colours[u.target]), abs=1e-6)
         assert base_color(u.objects[u.base]) == pytest.approx(rgba(colours[u.base]), abs=1e-6)
-    env, _ = envs("stack-cubes-size")
+    env, _ = task_runs("stack-cubes-size")
     asked = set()
     for seed in range(6):
         env.reset(seed=seed)
@@ -264,7 +248,7 @@ def test_stack_instruction_names_both_objects(envs):
         assert u.instruction() == f"stack the {words[0]} cube on the {words[1]} cube"
         assert (u.specs[u.target].radius > u.specs[u.base].radius) == (words[0] == "larger")
     assert asked == {"larger", "smaller"}
-    env, _ = envs("stack-cubes-relative")
+    env, _ = task_runs("stack-cubes-relative")
     for seed in range(4):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -275,8 +259,8 @@ def test_stack_instruction_names_both_objects(envs):
         assert side == (info["side"] == "left")
 
 
-def test_stack_state_is_read_from_the_simulator(envs):
-    env, ex = envs(STACK)
+def test_stack_state_is_read_from_the_simulator(task_runs):
+    env, ex = task_runs(STACK)
     env.reset(seed=1)
     u = env.unwrapped
     assert not u.stacked(u.target, u.base) and u.reward() == 0.0
@@ -290,8 +274,8 @@ def test_stack_state_is_read_from_the_simulator(envs):
     assert not u.success()  # 2.5 cm off centre (it may rest tilted on the edge or fall off)
 
 
-def test_stacking_the_wrong_object_fails(envs):
-    env, ex = envs(STACK)
+def test_stacking_the_wrong_object_fails(task_runs):
+    env, ex = task_runs(STACK)
     env.reset(seed=0)
     u = env.unwrapped
     res = ex.execute(u.stack_action(2, u.base))  # the distractor onto the goal cube
@@ -305,9 +289,9 @@ def test_stacking_the_wrong_object_fails(envs):
 
 
 # ---- drawers ---------------------------------------------------------------------------------------------
-def test_drawer_instruction_names_an_existing_drawer(envs):
+def test_drawer_instruction_names_an_existing_drawer(task_runs):
     for name in ("open-drawer", "close-drawer"):
-        env, _ = envs(name)
+        env, _ = task_runs(name)
         env.reset(seed=3)
         u = env.unwrapped
         drawer = u.episode_info()["drawer"]
@@ -316,8 +300,8 @@ def test_drawer_instruction_names_an_existing_drawer(envs):
         assert f"cabinet_drawer_{drawer}" in u.segmentation_ids()
 
 
-def test_drawer_state_is_read_from_the_simulator(envs):
-    env, ex = envs("open-drawer")
+def test_drawer_state_is_read_from_the_simulator(task_runs):
+    env, ex = task_runs("open-drawer")
     env.reset(seed=2)
     u = env.unwrapped
     art = u.cabinet.articulation
@@ -349,8 +333,8 @@ def test_drawer_state_is_read_from_the_simulator(envs):
     assert not u.success()
 
 
-def test_opening_the_wrong_drawer_fails(envs):
-    env, ex = envs("open-drawer")
+def test_opening_the_wrong_drawer_fails(task_runs):
+    env, ex = task_runs("open-drawer")
     env.reset(seed=0)
     u = env.unwrapped
     wrong = next(n for n in u.cabinet.names if n != u.target_name)
@@ -362,8 +346,8 @@ def test_opening_the_wrong_drawer_fails(envs):
     assert not u.success() and u.reward() == 0.0  # ...which earns nothing: wrong handle, wrong drawer
 
 
-def test_closing_the_wrong_drawer_fails(envs):
-    env, ex = envs("close-drawer")
+def test_closing_the_wrong_drawer_fails(task_runs):
+    env, ex = task_runs("close-drawer")
     env.reset(seed=1)
     u = env.unwrapped
     start = u.drawer_qpos()
@@ -378,8 +362,8 @@ def test_closing_the_wrong_drawer_fails(envs):
 
 
 # ---- door --------------------------------------------------------------------------------------------------
-def test_door_angle_is_read_from_the_simulator(envs):
-    env, ex = envs("open-door")
+def test_door_angle_is_read_from_the_simulator(task_runs):
+    env, ex = task_runs("open-door")
     env.reset(seed=1)
     u = env.unwrapped
     cb = u.cupboard
@@ -402,8 +386,8 @@ def test_door_angle_is_read_from_the_simulator(envs):
     assert u.success()
 
 
-def test_close_door_starts_open_and_scores_the_angle_it_reaches(envs):
-    env, ex = envs("close-door")
+def test_close_door_starts_open_and_scores_the_angle_it_reaches(task_runs):
+    env, ex = task_runs("close-door")
     env.reset(seed=3)
     u = env.unwrapped
     start = u.door_angle()
@@ -420,10 +404,10 @@ def test_close_door_starts_open_and_scores_the_angle_it_reaches(envs):
     assert u.success()
 
 
-def test_door_variants_are_other_articulations(envs):
+def test_door_variants_are_other_articulations(task_runs):
     sizes = {}
     for name, word in (("open-door", "door"), ("open-door-microwave", "microwave"), ("open-door-fridge", "fridge")):
-        env, ex = envs(name)
+        env, ex = task_runs(name)
         sides = set()
         for seed in range(6):
             env.reset(seed=seed)
