@@ -11,23 +11,6 @@ import sapien
 from cliport6d.colors import rgba
 from cliport6d.sim import dirt as D
 from cliport6d.sim.objects import yaw_quat
-from cliport6d.sim.robot import Executor
-from cliport6d.task import make_task
-
-
-@pytest.fixture(scope="module")
-def envs():
-    made = {}
-
-    def get(name, split="train"):
-        if (name, split) not in made:
-            env = make_task(name, split=split)
-            made[(name, split)] = (env, Executor(env))
-        return made[(name, split)]
-
-    yield get
-    for env, _ in made.values():
-        env.close()
 
 
 def patch_color(actor) -> list[float]:
@@ -49,8 +32,8 @@ def area_frame(u, area: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return xy, np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
 
 
-def test_colour_instruction_names_the_scored_area(envs):
-    env, _ = envs("wipe-table-color")
+def test_colour_instruction_names_the_scored_area(task_runs):
+    env, _ = task_runs("wipe-table-color")
     for seed in range(4):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -67,8 +50,8 @@ def test_colour_instruction_names_the_scored_area(envs):
             assert np.abs(D.marker_positions(ms)[:, :2] - c).max() < 0.045
 
 
-def test_size_shape_relative_name_the_scored_area(envs):
-    env, _ = envs("wipe-table-size")
+def test_size_shape_relative_name_the_scored_area(task_runs):
+    env, _ = task_runs("wipe-table-size")
     asked = set()
     for seed in range(6):
         env.reset(seed=seed)
@@ -81,14 +64,14 @@ def test_size_shape_relative_name_the_scored_area(envs):
         assert patch_color(u.areas[0]) == pytest.approx(patch_color(u.areas[1]), abs=1e-6)  # size is the only cue
     assert asked == {"larger", "smaller"}
 
-    env, _ = envs("wipe-table-shape")
+    env, _ = task_runs("wipe-table-shape")
     for seed in range(4):
         env.reset(seed=seed)
         u = env.unwrapped
         words = u.episode_info()["area_words"]
         assert u.instruction() == f"wipe the {words[0]} area" and len(set(words)) == 3
 
-    env, _ = envs("wipe-table-relative")
+    env, _ = task_runs("wipe-table-relative")
     for seed in range(6):
         env.reset(seed=seed)
         u = env.unwrapped
@@ -101,8 +84,8 @@ def test_size_shape_relative_name_the_scored_area(envs):
         assert (target_y > ref_y) == (info["side"] == "left")  # the robot faces +x: its left is +y
 
 
-def test_direction_instruction_names_the_strips_long_axis(envs):
-    env, _ = envs("wipe-table-direction")
+def test_direction_instruction_names_the_strips_long_axis(task_runs):
+    env, _ = task_runs("wipe-table-direction")
     phrases = set()
     for seed in range(8):
         env.reset(seed=seed)
@@ -118,8 +101,8 @@ def test_direction_instruction_names_the_strips_long_axis(envs):
     assert phrases == {"along its length", "horizontally", "vertically"}
 
 
-def test_markers_come_off_where_the_sponge_slides_read_from_the_simulator(envs):
-    env, ex = envs("wipe-table-color")
+def test_markers_come_off_where_the_sponge_slides_read_from_the_simulator(task_runs):
+    env, ex = task_runs("wipe-table-color")
     env.reset(seed=3)
     u = env.unwrapped
     markers = u.markers[u.target_area]
@@ -155,8 +138,8 @@ def test_markers_come_off_where_the_sponge_slides_read_from_the_simulator(envs):
     assert (~D.on_table(markers) == expected).all()
 
 
-def test_wiping_the_wrong_area_fails(envs):
-    env, ex = envs("wipe-table-color")
+def test_wiping_the_wrong_area_fails(task_runs):
+    env, ex = task_runs("wipe-table-color")
     env.reset(seed=1)
     u = env.unwrapped
     other = next(i for i in range(len(u.areas)) if i != u.target_area)
@@ -167,8 +150,8 @@ def test_wiping_the_wrong_area_fails(envs):
     assert not u.success() and u.reward() == pytest.approx(0.2)  # only the grasp's credit
 
 
-def test_direction_a_stroke_across_the_strip_fails_along_it_succeeds(envs):
-    env, ex = envs("wipe-table-direction")
+def test_direction_a_stroke_across_the_strip_fails_along_it_succeeds(task_runs):
+    env, ex = task_runs("wipe-table-direction")
     env.reset(seed=2)
     u = env.unwrapped
     c, _, across = area_frame(u, 0)

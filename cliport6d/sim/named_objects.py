@@ -13,7 +13,7 @@ names (the goal object, or the reference of a relative phrase), the rest are dis
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -99,11 +99,37 @@ class ByShape(ByColour):
         return self.episode["object_words"][i]
 
 
+def spread_along_y(layout: Layout, place: Callable[[Layout], list[tuple[np.ndarray, float]]], min_gap: float,
+                   what: str, tries: int = 200) -> list[tuple[np.ndarray, float]]:
+    """Lay items out with ``place(trial_layout) -> [(xy, yaw), ...]`` until consecutive centres are
+    at least ``min_gap`` apart in y (so "left of" / "right of" are unambiguous); ``layout`` then
+    holds the accepted placement. ``what`` names the items in the error when no try succeeds."""
+    for _ in range(tries):
+        trial = layout.copy()
+        try:
+            placed = place(trial)
+        except ValueError:  # no room this time
+            continue
+        if np.diff(np.sort([xy[1] for xy, _ in placed])).min() >= min_gap:
+            layout.discs, layout.rects, layout.grasps = trial.discs, trial.rects, trial.grasps
+            return placed
+    raise RuntimeError(f"no layout with the {what} {min_gap:.2f} m apart along y in {tries} tries")
+
+
+def relative_roles(rng, placed: Sequence[tuple[np.ndarray, float]]) -> tuple[str, int, int]:
+    """(side, neighbour, reference) for three items spread along y: the reference is the middle
+    one, the neighbour the one on a random side of it. Left and right are the robot's: it stands at
+    -x facing +x, so its left is +y."""
+    order = np.argsort([xy[1] for xy, _ in placed])  # right (-y) to left (+y)
+    side = str(rng.choice(["left", "right"]))
+    return side, int(order[2] if side == "left" else order[0]), int(order[1])
+
+
 class ByRelative(ByColour):
     """Three cubes of distinct seen colours spread along y (consecutive centres at least
     ``MIN_GAP`` apart, so the neighbour on either side is unambiguous); the object to move is the
-    left or right neighbour of the middle one (the reference), which is named by colour. Left and
-    right are the robot's: it stands at -x facing +x, so its left is +y."""
+    left or right neighbour of the middle one (the reference), which is named by colour
+    (:func:`relative_roles`)."""
 
     MIN_GAP = 0.08
 
@@ -112,19 +138,11 @@ class ByRelative(ByColour):
         return [cube(CUBE)] * self.n_objects, colours, ["cube"] * self.n_objects
 
     def _place_objects(self, rng, layout: Layout, specs):
-        for _ in range(200):
-            trial = layout.copy()
-            placed = [trial.place_object(rng, s.radius, s.grasp, margin=0.02) for s in specs]
-            if np.diff(np.sort([xy[1] for xy, _ in placed])).min() >= self.MIN_GAP:
-                break
-        else:
-            raise RuntimeError(f"{type(self).__name__}: no layout with the cubes spread along y in 200 tries")
-        layout.discs, layout.grasps = trial.discs, trial.grasps
-        order = np.argsort([xy[1] for xy, _ in placed])  # right (-y) to left (+y)
-        self._side = str(rng.choice(["left", "right"]))
-        target = order[2] if self._side == "left" else order[0]
-        rest = [i for i in range(3) if i not in (target, order[1])]
-        return [placed[i] for i in (target, order[1], *rest)]  # to move, reference, the other
+        placed = spread_along_y(layout, lambda t: [t.place_object(rng, s.radius, s.grasp, margin=0.02) for s in specs],
+                                self.MIN_GAP, "cubes")
+        self._side, target, reference = relative_roles(rng, placed)
+        rest = [i for i in range(len(placed)) if i not in (target, reference)]
+        return [placed[i] for i in (target, reference, *rest)]  # to move, reference, the other
 
     def _naming(self) -> dict:
         return {"side": self._side, "reference_color": self.episode["object_colors"][1]}
@@ -171,17 +189,22 @@ def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
 
 
 class LiftCredit:
-    """Partial credit for the object to move (``self.objects[self.target]``): ``self._lifted``
-    latches, for the rest of the episode, once the gripper holds it ``LIFTED`` above where it
-    started (read from the simulator on every step)."""
+    """Partial credit for lifting: ``self._lifted`` latches, for the rest of the episode, once the
+    gripper holds ``lift_actor()`` (default: the object to move, ``self.objects[self.target]``)
+    ``lift_height`` above where it started (read from the simulator on every step)."""
+
+    lift_height = LIFTED
+
+    def lift_actor(self):
+        return self.objects[self.target]
 
     def _initialize_objects(self, rng, options):
-        self._start_z = float(actor_pose(self.objects[self.target]).position[2])
+        self._start_z = float(actor_pose(self.lift_actor()).position[2])
         self._lifted = False
 
     def observe_progress(self) -> None:
         if getattr(self, "_lifted", True):
             return
-        obj = self.objects[self.target]
-        if actor_pose(obj).position[2] >= self._start_z + LIFTED:
+        obj = self.lift_actor()
+        if actor_pose(obj).position[2] >= self._start_z + self.lift_height:
             self._lifted = bool(self.agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])

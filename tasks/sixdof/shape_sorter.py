@@ -7,7 +7,7 @@ import numpy as np
 from cliport6d.actions import KeypointSequence
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.named_objects import SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, LiftCredit, pick_place
+from cliport6d.sim.named_objects import SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, LiftCredit, pick_place, relative_roles, spread_along_y
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import (GRASP_BELOW_TOP, Layout, ShapeSpec, build_shape, choose_grasp, finger_clearance,
                                   make_shape, rect_outline, rot2)
@@ -188,23 +188,12 @@ class ShapeSorterRelative(ShapeSorterShape):
     MIN_GAP = 0.08
 
     def _place_objects(self, rng, layout: Layout, specs, obstacles):
-        for _ in range(200):
-            trial = layout.copy()
-            try:
-                placed = super()._place_objects(rng, trial, specs, obstacles)
-            except ValueError:
-                continue
-            if np.diff(np.sort([xy[1] for xy, _ in placed])).min() >= self.MIN_GAP:
-                break
-        else:
-            raise RuntimeError("place-into-shape-sorter-relative: no layout with the objects spread along y in 200 tries")
-        return placed
+        return spread_along_y(layout, lambda t: super(ShapeSorterRelative, self)._place_objects(rng, t, specs, obstacles),
+                              self.MIN_GAP, "objects")
 
     def _choose_target(self, rng, placed):
-        order = np.argsort([xy[1] for xy, _ in placed])  # right (-y) to left (+y)
-        self._side = str(rng.choice(["left", "right"]))
-        self.reference = int(order[1])
-        return int(order[2] if self._side == "left" else order[0])
+        self._side, target, self.reference = relative_roles(rng, placed)
+        return target
 
     def _load_objects(self, rng, options):
         super()._load_objects(rng, options)

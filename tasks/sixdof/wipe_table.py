@@ -8,6 +8,7 @@ from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSe
 from cliport6d.colors import SEEN_COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose
 from cliport6d.sim import dirt as D
+from cliport6d.sim.named_objects import LiftCredit, relative_roles, spread_along_y
 from cliport6d.sim.objects import actor_pose, yaw_quat
 from cliport6d.sim.shapes import GRASP_BELOW_TOP, Layout, choose_grasp, rot2
 from cliport6d.task import Task, register_task
@@ -18,7 +19,6 @@ MARKER_MARGIN = 0.01    # ... at least this far inside the area's edge
 SUCCESS_FRACTION = 0.5  # of the named area's markers wiped off: success (as VLMbench)
 LIFT_CREDIT = 0.2       # partial credit once the sponge has been grasped and lifted
 WIPE_CREDIT = 0.75      # partial credit at just under SUCCESS_FRACTION wiped (linear below it)
-LIFTED = 0.02           # metres above its rest that count as lifted
 AREA_GAP = 0.03         # clearance between areas and the sponge on the table
 ABOVE = 0.06            # the approach keypoint above the sponge's grasp
 CARRY_Z = 0.1           # TCP height while carrying the sponge over the table
@@ -56,7 +56,7 @@ STRIP_YAW_NOISE = np.deg2rad(15.0)
 
 
 @register_task("wipe-table-color")
-class WipeTableColor(Task):
+class WipeTableColor(LiftCredit, Task):
     """Pick up the sponge and wipe the dirt off the area of the named colour.
 
     **Scene:** a sponge (a 9 x 5 x 3 cm box of pale foam on a green scouring layer, graspable
@@ -86,6 +86,7 @@ class WipeTableColor(Task):
     """
 
     max_steps = 2
+    lift_height = 0.02  # metres above its rest that count as lifted (the sponge is carried low)
 
     # ---- scene ---------------------------------------------------------------------------------------
     def _areas(self, rng) -> tuple[list[np.ndarray], list[str], list[str]]:
@@ -115,9 +116,11 @@ class WipeTableColor(Task):
         self.episode = {"area_colors": colours, "area_words": words, "target_color": colours[0],
                         "n_markers": [len(m) for m in self.markers]}
 
+    def lift_actor(self):
+        return self.sponge
+
     def _initialize_objects(self, rng, options):
-        self._rest_z = float(actor_pose(self.sponge).position[2])
-        self._lifted = False
+        super()._initialize_objects(rng, options)
         self._last_sponge: D.SpongeState | None = None
 
     # ---- language, state, reward ------------------------------------------------------------------
@@ -131,17 +134,10 @@ class WipeTableColor(Task):
         """Fraction of area ``area``'s markers wiped off, read from the simulator."""
         return float(1.0 - D.on_table(self.markers[area]).mean())
 
-    def sponge_lifted(self) -> bool:
-        """The sponge is held off the table by the gripper."""
-        if actor_pose(self.sponge).position[2] < self._rest_z + LIFTED:
-            return False
-        return bool(self.agent.is_grasping(self.sponge, min_force=0.2, max_angle=180)[0])
-
     def observe_progress(self) -> None:
         if not hasattr(self, "_last_sponge"):  # before the first episode's objects are placed
             return
-        if not self._lifted:
-            self._lifted = self.sponge_lifted()
+        super().observe_progress()
         now = D.sponge_state(self.sponge)
         markers = [m for ms in self.markers for m in ms]
         hit = D.rubbed(self._last_sponge, now, D.marker_positions(markers)[:, :2]) & D.on_table(markers)
@@ -277,20 +273,11 @@ class WipeTableRelative(WipeTableColor):
         return [square(AREA_SIDE)] * 3, colours, ["square"] * 3
 
     def _place_areas(self, rng, layout: Layout, polygons):
-        for _ in range(200):
-            trial = Layout(layout.x_range, layout.y_range)
-            placed = super()._place_areas(rng, trial, polygons)
-            ys = np.sort([xy[1] for xy, _ in placed])
-            if np.diff(ys).min() >= self.MIN_GAP:
-                break
-        else:
-            raise RuntimeError("wipe-table-relative: no layout with the areas spread along y in 200 tries")
-        layout.rects.extend(trial.rects)
-        order = np.argsort([xy[1] for xy, _ in placed])  # right (-y) to left (+y)
-        self._side = str(rng.choice(["left", "right"]))
-        target = order[2] if self._side == "left" else order[0]
-        rest = [i for i in range(3) if i not in (target, order[1])]
-        return [placed[i] for i in (target, order[1], *rest)]  # named, reference, the other
+        placed = spread_along_y(layout, lambda t: super(WipeTableRelative, self)._place_areas(rng, t, polygons),
+                                self.MIN_GAP, "areas")
+        self._side, target, reference = relative_roles(rng, placed)
+        rest = [i for i in range(len(placed)) if i not in (target, reference)]
+        return [placed[i] for i in (target, reference, *rest)]  # named, reference, the other
 
     def _load_objects(self, rng, options):
         super()._load_objects(rng, options)
