@@ -6,8 +6,8 @@ defaults:
   - override hydra/job_logging: cliport6d   # log_level below
 
 # a task name, a list of names, or a group of configs/task_groups.yaml; default: one of each 6-DoF family
-task: [pick-cube-color-seen-colors, stack-cubes-color-seen-colors, pour-water-color-seen-colors,
-       open-drawer, open-door, close-door, open-door-microwave, open-door-fridge]
+task: [pick-cube-color-seen-colors, stack-cubes-color-seen-colors, place-into-shape-sorter-shape, drop-pen-color,
+       wipe-table-direction, pour-water-color-seen-colors, open-drawer, open-door-microwave]
 seed: 0
 split: train
 cols: 4

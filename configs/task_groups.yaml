@@ -20,3 +20,36 @@ sixdof:
   - open-drawer
   - close-drawer
   - open-door
+vlmbench:   # every 6-DoF task: VLMbench's categories (pick, stack, shape sorter, drop pen, wipe, pour, drawer, door)
+  - pick-cube-color-seen-colors
+  - pick-cube-color-unseen-colors
+  - pick-cube-size
+  - pick-cube-shape
+  - pick-cube-relative
+  - stack-cubes-color-seen-colors
+  - stack-cubes-color-unseen-colors
+  - stack-cubes-size
+  - stack-cubes-shape
+  - stack-cubes-relative
+  - place-into-shape-sorter-shape
+  - place-into-shape-sorter-color
+  - place-into-shape-sorter-relative
+  - drop-pen-color
+  - drop-pen-size
+  - drop-pen-relative
+  - wipe-table-color
+  - wipe-table-size
+  - wipe-table-shape
+  - wipe-table-relative
+  - wipe-table-direction
+  - pour-water-color-seen-colors
+  - pour-water-color-unseen-colors
+  - pour-water-size
+  - pour-water-size-unseen-sizes
+  - pour-water-relative
+  - open-drawer
+  - close-drawer
+  - open-door
+  - close-door
+  - open-door-microwave
+  - open-door-fridge

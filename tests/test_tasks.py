@@ -1,5 +1,7 @@
 """Behaviour every registered task must show (parametrised over the registry, so new tasks are covered)."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -105,3 +107,13 @@ def test_object_roles_tell_what_a_keypoint_lands_on(envs):
     action = u.oracle()
     assert landing(u, action.keypoints[0].position[:2]) == "block to place"
     assert landing(u, action.keypoints[-1].position[:2]) == "stand"  # the first block goes on the stand
+
+
+def test_vlmbench_group_holds_every_sixdof_task():
+    import inspect
+
+    from cliport6d.task import TASKS_DIR, _REGISTRY, expand_tasks
+
+    sixdof = {n for n in ALL_TASKS if (TASKS_DIR / "sixdof") in Path(inspect.getfile(_REGISTRY[n]["cls"])).parents}
+    group = expand_tasks("vlmbench")
+    assert len(group) == len(set(group)) and set(group) == sixdof and len(sixdof) >= 32

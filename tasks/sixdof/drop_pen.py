@@ -10,6 +10,7 @@ from cliport6d.colors import SEEN_COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose, euler_to_quat, wrap_angle
 from cliport6d.sim.holders import (PEN_LENGTH, PEN_WIDTH, HolderSpec, build_holder, build_pen, lying_pen_pose,
                                    pen_axis, pen_in_holder)
+from cliport6d.sim.named_objects import LiftCredit, relative_roles, spread_along_y
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
 from cliport6d.sim.shapes import GRASP_BELOW_TOP, HOME_YAW, Layout, in_wrist_range
@@ -32,7 +33,6 @@ ABOVE = 0.08                # the approach keypoint above the grasp
 HANG = PEN_LENGTH - GRASP_FROM_END  # how far the hanging pen reaches below the TCP
 DROP_CLEARANCE = 0.01       # the hanging pen's bottom this far above the highest rim while carried and at release
 RISE = 0.08                 # after the release, straight up: the way home starts well above the pen
-LIFTED = 0.03               # metres above its start that count as lifted (partial credit)
 LIFT_CREDIT = 0.4
 # The horizontal tool reaches everywhere in the workspace at 20 cm with yaws 30-90 deg clockwise from
 # the direction from the robot base (measured: the inverse kinematics on a 4 x 5 grid); the oracle
@@ -47,7 +47,7 @@ def _radial(xy) -> float:
 
 
 @register_task("drop-pen-color")
-class DropPenColor(Task):
+class DropPenColor(LiftCredit, Task):
     """Put the pen lying on the table into the holder of the named colour.
 
     **Scene:** a pen (octagonal barrel 14 cm long, 1.4 cm thick, dark cap at one end) lying on the
@@ -103,7 +103,10 @@ class DropPenColor(Task):
     def _initialize_objects(self, rng, options):
         p = lying_pen_pose(self.pen_xy, self.pen_yaw)
         self.pen.set_pose(sapien.Pose(p=p.position.tolist(), q=p.quat.tolist()))
-        self._lifted = False
+        super()._initialize_objects(rng, options)
+
+    def lift_actor(self):
+        return self.pen
 
     # ---- language, state, reward ------------------------------------------------------------------
     def target_phrase(self) -> str:
@@ -115,16 +118,6 @@ class DropPenColor(Task):
     def pen_in(self, holder: int) -> bool:
         """The pen stands in holder ``holder`` (read from the simulator)."""
         return pen_in_holder(self.pen, self.holders[holder], self.holder_specs[holder], MAX_TILT)
-
-    def pen_lifted(self) -> bool:
-        """The pen is held off the table by the gripper."""
-        if actor_pose(self.pen).position[2] < PEN_WIDTH / 2 + LIFTED:
-            return False
-        return bool(self.agent.is_grasping(self.pen, min_force=0.2, max_angle=180)[0])
-
-    def observe_progress(self) -> None:
-        if not getattr(self, "_lifted", True):
-            self._lifted = self.pen_lifted()
 
     def reward(self) -> float:
         if self.pen_in(self.target):
@@ -230,20 +223,11 @@ class DropPenRelative(DropPenColor):
         return [HOLDER] * 3, rng.choice(list(SEEN_COLORS), 3, replace=False).tolist()
 
     def _place_holders(self, rng, layout: Layout, specs):
-        for _ in range(200):
-            trial = Layout(layout.x_range, layout.y_range)
-            placed = [trial.place_disc(rng, s.outer_radius, margin=HOLDER_MARGIN) for s in specs]
-            ys = np.sort([xy[1] for xy in placed])
-            if np.diff(ys).min() >= self.MIN_GAP:
-                break
-        else:
-            raise RuntimeError("drop-pen-relative: no layout with the holders spread along y in 200 tries")
-        layout.discs = trial.discs
-        order = np.argsort([xy[1] for xy in placed])  # right (-y) to left (+y)
-        self._side = str(rng.choice(["left", "right"]))
-        target = order[2] if self._side == "left" else order[0]
-        rest = [i for i in range(3) if i not in (target, order[1])]
-        return [placed[i] for i in (target, order[1], *rest)]  # named, reference, the other
+        placed = spread_along_y(layout, lambda t: [(xy, 0.0) for xy in super(DropPenRelative, self)._place_holders(rng, t, specs)],
+                                self.MIN_GAP, "holders")
+        self._side, target, reference = relative_roles(rng, placed)
+        rest = [i for i in range(len(placed)) if i not in (target, reference)]
+        return [placed[i][0] for i in (target, reference, *rest)]  # named, reference, the other
 
     def _load_objects(self, rng, options):
         super()._load_objects(rng, options)
