@@ -4,7 +4,8 @@
 # 6-DoF) on 10 demos and evaluate the last checkpoint on THOSE SAME 10 training seeds (eval
 # demo_seeds=: the seeds the demo files were made from), then diagnose it on the demo files
 # (per-keypoint label errors and which keypoint's execution fails). Run it on an idle machine.
-# TASKS (default: all three) picks some of the tasks.
+# TASKS (default: the three above) picks the tasks: any planar task trains in planar_cpu, any other
+# (a 6-DoF task) in sixdof_cpu.
 # Arguments after the third go to train.py.
 #   ./scripts/experiments/fit_check.sh [OUT] [PLANAR_STEPS] [SIXDOF_STEPS] [train.py overrides ...]
 #   e.g. TASKS="open-drawer pour-water-color-seen-colors" ./scripts/experiments/fit_check.sh OUT 600 1000 time_limit_min=40
@@ -30,9 +31,9 @@ fit() {  # TASK MODE MODEL STEPS [train.py overrides ...]
 }
 for TASK in ${TASKS:-put-blocks-in-bowls-seen-colors open-drawer pour-water-color-seen-colors}; do
   case "$TASK" in
-    put-blocks-in-bowls-seen-colors) fit "$TASK" planar_cpu transporter_lang_cpu "$PLANAR_STEPS" "$@" ;;
-    open-drawer | pour-water-color-seen-colors) fit "$TASK" sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS" "$@" ;;
-    *) echo "fit_check.sh: no fit check for task '$TASK' (put-blocks-in-bowls-seen-colors, open-drawer, pour-water-color-seen-colors)" >&2; exit 2 ;;
+    put-blocks-in-bowls-* | stack-block-pyramid-* | towers-of-hanoi-* | packing-* | assembling-kits-*)
+      fit "$TASK" planar_cpu transporter_lang_cpu "$PLANAR_STEPS" "$@" ;;
+    *) fit "$TASK" sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS" "$@" ;;  # the 6-DoF tasks (task=vlmbench)
   esac
 done
 $PY scripts/report.py "$OUT" "$OUT"/*/results --split train
