@@ -5,6 +5,8 @@ cliport-planar-seen:
   - towers-of-hanoi-seq-seen-colors
   - packing-box-pairs-seen-colors
   - assembling-kits-seq-seen-colors
+  - packing-seen-objects-seq
+  - packing-seen-objects-group
 cliport-planar-unseen:
   - put-blocks-in-bowls-unseen-colors
   - stack-block-pyramid-seq-unseen-colors
@@ -12,6 +14,8 @@ cliport-planar-unseen:
   - packing-box-pairs-unseen-colors
   - assembling-kits-seq-unseen-colors
   - packing-shapes
+  - packing-unseen-objects-seq
+  - packing-unseen-objects-group
 sixdof:
   - pour-water-color-seen-colors
   - pour-water-size
