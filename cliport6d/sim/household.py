@@ -163,7 +163,7 @@ def geometry(name: str) -> Geometry:
     lo, hi = pts.min(0), pts.max(0)
     offset = -np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
     half = (hi - lo) / 2
-    if 2 * min(half[:2]) > MAX_GRASP_WIDTH + 0.006:
+    if 2 * min(half[:2]) > MAX_GRASP_WIDTH:
         raise ValueError(f"'{name}' is {2 * min(half[:2]):.3f} m across its narrow side: too wide to grasp")
     return Geometry(half, tuple(v + offset for v in parts), Pose(offset, euler_to_quat(np.asarray(h.rest))), h.scale)
 
