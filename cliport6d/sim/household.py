@@ -14,8 +14,10 @@ from LIBERO's so their narrow side fits the gripper; the colour variants LIBERO-
 
 from __future__ import annotations
 
+import atexit
 import functools
 import importlib.util
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -180,6 +182,7 @@ def _part_files(name: str) -> tuple[str, ...]:
     import trimesh
 
     d = Path(tempfile.mkdtemp(prefix="cliport6d-household-"))
+    atexit.register(shutil.rmtree, d, True)
     out = []
     for i, v in enumerate(geometry(name).parts):
         f = d / f"{CATALOGUE[name].folder}_{i}.obj"
