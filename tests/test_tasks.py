@@ -41,7 +41,10 @@ def test_oracle_solves_and_credit_rises(envs, name):
     res = run_episode(env, ex, SPEC, oracle_act, seed=episode_seed("train", 0))
     assert res.success, f"{name}: oracle failed ({res.failures}, reward {res.reward})"
     rewards = [s.reward for s in res.steps]
-    assert rewards == sorted(rewards) and rewards[-1] == pytest.approx(1.0)
+    # A task whose actions may undo credit (a dragged rope) declares it; the rest must never lose any.
+    if not getattr(env.unwrapped, "reward_may_drop", False):
+        assert rewards == sorted(rewards)
+    assert rewards[-1] == pytest.approx(1.0)
     assert 0.0 <= rewards[0] <= 1.0
 
 
