@@ -6,9 +6,9 @@ each pair of neighbours is tied by a D6 joint (``scene.create_drive``, a SAPIEN
 locked and the rotation is a ball joint whose swing is limited to ``BEND_LIMIT`` and damped by a
 zero-stiffness swing drive. Why not an articulation (two revolute joints per link pair, with a
 "knuckle" link between, since SAPIEN articulations have no spherical joint): measured on the CPU,
-that chain blew up (NaN poses) when the Panda's fingers pinched a bead and its neighbours at once
-and the hanging rope met the table, with light knuckles or heavy, with joint limits or without;
-the D6 chain of plain actors took the same grasps and drags without trouble and costs 0.6-1 s of
+that chain blew up (NaN poses) in the first drag, when the Panda's fingers pinched a bead and its
+neighbours at once and the hanging rope met the table, with light knuckles or heavy and at three
+joint dampings; the D6 chain of plain actors took the same grasps and drags without trouble and costs 0.6-1 s of
 wall time per pick-and-place. PhysX keeps jointed pairs out of collision, so neighbours (whose
 capsules overlap, making the rope one continuous tube) do not push each other apart; beads
 farther apart do collide, so the rope cannot pass through itself.

@@ -54,7 +54,7 @@ def in_reach(xy: np.ndarray, margin: float = 0.0) -> bool:
     return bool(np.all(ok_x & ok_y & reach))
 
 
-@register_task("align-rope", max_episode_steps=100000)
+@register_task("align-rope")
 class AlignRope(Task):
     """Align the rope with the open side of a three-sided square.
 
@@ -154,9 +154,11 @@ class AlignRope(Task):
     # ---- oracle ------------------------------------------------------------------------------------
     def oracle(self) -> KeypointSequence | None:
         """Ravens' oracle for pose goals: pick the bead farthest from its target point and put it
-        there, the grasp across the bead's axis and the bead laid along the goal line. Beads whose
-        grasp another part of the rope blocks (:meth:`_grasp_clear`) are passed over for the next
-        farthest, unless all are."""
+        there, the grasp across the bead's axis and the bead laid along the goal line; end beads
+        off their points go first, and beads whose grasp another part of the rope blocks
+        (:meth:`_grasp_clear`) are passed over for the next, unless all are. The bead is lifted
+        only ``LIFT`` (CLIPort's rope primitive), so a rounded-label replay, which lifts by the
+        mode's ``approach``, drags the rope differently."""
         targets, d = self._matched_targets()
         if np.all(d < POS_TOLERANCE):
             return None
