@@ -37,7 +37,11 @@ class Keypoint:
     straight: reach this pose by a straight SE(3) (screw) motion only, never an RRT detour; for moves
     while the gripper holds a handle or a cup (a detour would tear the drawer or spill);
     speed: fraction in (0, 1] of the executor's joint speed for the move to this pose;
-    hold: seconds to stay at the pose before the gripper acts (e.g. while a tilted cup drains).
+    hold: seconds to stay at the pose before the gripper acts (e.g. while a tilted cup drains);
+    push: a sweep with the closed fingers (:func:`push`): the pose is reached by a straight motion
+    only, and the gripper acts away from the objects, at the approach point before the descent (or,
+    without an approach, after the retreat), so the fingers close above the table and open after
+    the sweep has left it; a closed gripper is expected to hold nothing (no ``grasp:empty``).
     """
 
     position: np.ndarray
@@ -48,6 +52,7 @@ class Keypoint:
     straight: bool = False
     speed: float = 1.0
     hold: float = 0.0
+    push: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "position", np.asarray(self.position, dtype=np.float64).reshape(3))
@@ -101,3 +106,41 @@ def pick_place(pick: Pose | Sequence[float], place: Pose | Sequence[float], pick
         Keypoint.from_euler(p0, (0.0, 0.0, pick_yaw), gripper=GRIPPER_CLOSED, approach=approach, retreat=approach),
         Keypoint.from_euler(p1, (0.0, 0.0, place_yaw), gripper=GRIPPER_OPEN, approach=approach, retreat=approach),
     ))
+
+
+# Push primitive (CLIPort's ``primitives.push``, for the Panda's closed fingers instead of a spatula).
+# TCP height of the sweep above the table: the Panda's fingertips reach 9.6 mm below its TCP, so
+# they skim 2.4 mm above the table (no drag on it) and meet a small block low on its side, where it
+# slides instead of tipping over.
+PUSH_HEIGHT = 0.012
+# Fraction of the executor's joint speed for the sweep: slow enough that the blocks slide with the
+# fingers instead of being kicked ahead (CLIPort sweeps at 3 mm per step).
+PUSH_SPEED = 0.25
+
+
+def push(start: Sequence[float], end: Sequence[float], approach: float = 0.1, speed: float = PUSH_SPEED) -> KeypointSequence:
+    """A sweep of the closed fingers along the table from ``start`` to ``end`` ((3,) world TCP
+    positions), as two keypoints: close the fingers ``approach`` metres above ``start``, descend,
+    slide straight to ``end`` at ``speed``, rise ``approach`` metres and open.
+
+    The yaw follows the sweep direction (as CLIPort aligns its spatula against the push), so the
+    fingers' closing axis lies across it; where to start behind the objects and where to stop is
+    the caller's (an oracle's) choice, so the two keypoints are exactly what planar labels store.
+    """
+    p0, p1 = np.asarray(start, dtype=np.float64), np.asarray(end, dtype=np.float64)
+    d = p1[:2] - p0[:2]
+    if np.linalg.norm(d) < 1e-6:
+        raise ValueError(f"a push needs distinct start and end points, got {p0.tolist()} twice")
+    yaw = push_yaw(d)
+    return KeypointSequence((
+        Keypoint.from_euler(p0, (0.0, 0.0, yaw), gripper=GRIPPER_CLOSED, approach=approach, straight=True, push=True),
+        Keypoint.from_euler(p1, (0.0, 0.0, yaw), gripper=GRIPPER_OPEN, retreat=approach, straight=True, speed=speed,
+                            push=True),
+    ))
+
+
+def push_yaw(direction: Sequence[float]) -> float:
+    """Yaw of a push along the (2,) world ``direction``: the top-down grasp's closing axis (world +y at
+    yaw 0) across the sweep; in [-pi/2, pi/2), since the closed fingers are symmetric under a half turn."""
+    a = float(np.arctan2(direction[1], direction[0]))
+    return float((a + np.pi / 2) % np.pi - np.pi / 2)

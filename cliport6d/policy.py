@@ -13,10 +13,21 @@ from typing import Any
 import numpy as np
 import torch
 
-from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
+from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, PUSH_HEIGHT, Keypoint, KeypointSequence, push
 from cliport6d.data.labels import LabelSpec, decode, encode
 from cliport6d.geometry import bin_to_yaw
 from cliport6d.perception import TopDown
+
+
+PRIMITIVES = ("pick_place", "push")
+
+
+def task_primitive(env: Any) -> str:
+    """The planar primitive of ``env``'s task (``Task.primitive``); ``pick_place`` without a task."""
+    kind = getattr(getattr(env, "unwrapped", None), "primitive", "pick_place")
+    if kind not in PRIMITIVES:
+        raise ValueError(f"unknown planar primitive '{kind}'; expected one of {PRIMITIVES}")
+    return kind
 
 
 @dataclass(frozen=True)
@@ -24,32 +35,51 @@ class PlanarPrimitive:
     """How planar mode turns (cell, yaw) pairs into Panda keypoints, with z from the heightmap.
 
     pick: ``pick_depth`` metres below the highest point around the cell (fingers need depth to
-    grasp; the window tolerates sparse cells); place: ``place_clearance`` above the surface there.
+    grasp; the window tolerates sparse cells); place: ``place_clearance`` above the surface there;
+    push: ``push_height`` above the lowest point around each cell (the table beside the objects).
     """
 
     pick_depth: float = 0.02
     place_clearance: float = 0.05
     min_z: float = 0.01
     window: int = 1
+    push_height: float = PUSH_HEIGHT
 
     @classmethod
     def from_mode(cls, mode: dict) -> "PlanarPrimitive":
-        return cls(**{k: float(mode[k]) if k != "window" else int(mode[k]) for k in ("pick_depth", "place_clearance", "min_z", "window") if k in mode})
+        keys = ("pick_depth", "place_clearance", "min_z", "window", "push_height")
+        return cls(**{k: float(mode[k]) if k != "window" else int(mode[k]) for k in keys if k in mode})
 
-    def surface(self, height: np.ndarray, rc: tuple[int, int]) -> float:
+    def _around(self, height: np.ndarray, rc: tuple[int, int]) -> np.ndarray:
         r, c = rc
         w = self.window
-        return float(height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1].max())
+        return height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1]
 
-    def keypoints(self, cells: np.ndarray, yaws: np.ndarray, height: np.ndarray, spec: LabelSpec) -> KeypointSequence:
-        """CLIPort's primitive: grasp at the first (cell, yaw), release at the second.
+    def surface(self, height: np.ndarray, rc: tuple[int, int]) -> float:
+        return float(self._around(height, rc).max())
 
-        ``cells`` (2, 2) int rows / columns, ``yaws`` (2,) radians, ``height`` (H, W) the top-down
-        height map the cells index. Every planar policy executes through this, so a label-perfect
-        prediction executes exactly as the oracle's rounded labels do.
+    def keypoints(self, cells: np.ndarray, yaws: np.ndarray, height: np.ndarray, spec: LabelSpec,
+                  kind: str = "pick_place") -> KeypointSequence:
+        """The task's primitive from two (cell, yaw) pairs: ``cells`` (2, 2) int rows / columns,
+        ``yaws`` (2,) radians, ``height`` (H, W) the top-down height map the cells index.
+
+        ``pick_place`` (CLIPort's): grasp at the first, release at the second. ``push``: sweep the
+        closed fingers from the first cell to the second (:func:`cliport6d.actions.push`); the yaws
+        are not used, the sweep direction sets the fingers' yaw (as CLIPort's push ignores its
+        rotations). Every planar policy executes through this, so a label-perfect prediction
+        executes exactly as the oracle's rounded labels do.
         """
+        cells = np.asarray(cells)
+        if kind == "push":
+            pos = [spec.heightmap.pixel_to_world(rc, height=float(self._around(height, (int(rc[0]), int(rc[1]))).min())
+                                                 + self.push_height) for rc in cells]
+            if np.allclose(pos[0][:2], pos[1][:2]):  # both cells the same: a push of the cell's width
+                pos[1] = pos[1] + [spec.heightmap.pixel_size, 0.0, 0.0]
+            return push(pos[0], pos[1], approach=spec.approach)
+        if kind != "pick_place":
+            raise ValueError(f"unknown planar primitive '{kind}'; expected one of {PRIMITIVES}")
         out = []
-        for k, (rc, yaw) in enumerate(zip(np.asarray(cells), np.asarray(yaws))):
+        for k, (rc, yaw) in enumerate(zip(cells, np.asarray(yaws))):
             surface = self.surface(height, (int(rc[0]), int(rc[1])))
             z = surface - self.pick_depth if k == 0 else surface + self.place_clearance
             pos = spec.heightmap.pixel_to_world(np.asarray(rc), height=max(z, self.min_z))
@@ -59,14 +89,16 @@ class PlanarPrimitive:
 
 
 def labels_to_action(rc: np.ndarray, yaw_bin: np.ndarray, z: np.ndarray, roll_bin: np.ndarray, pitch_bin: np.ndarray,
-                     gripper: np.ndarray, height: np.ndarray, spec: LabelSpec, primitive: PlanarPrimitive) -> KeypointSequence:
+                     gripper: np.ndarray, height: np.ndarray, spec: LabelSpec, primitive: PlanarPrimitive,
+                     kind: str = "pick_place") -> KeypointSequence:
     """The one way from per-keypoint labels to the executed action, for a model's prediction and
     for ``agent=oracle_labels`` alike: ``rc (K, 2)`` cells, ``yaw_bin``/``roll_bin``/``pitch_bin
     (K,)`` bins, ``z (K,)`` metres above z_min, ``gripper (K,)`` closed probability (or state),
-    ``height (H, W)`` the top-down map the cells index. Planar: ``primitive`` (pick and place, z
-    from the heightmap; z, roll, pitch and gripper are not used); 6-DoF: :func:`labels.decode`."""
+    ``height (H, W)`` the top-down map the cells index. Planar: ``primitive`` builds the task's
+    ``kind`` of action (``Task.primitive``: pick and place or push, z from the heightmap; z, roll,
+    pitch and gripper are not used); 6-DoF: :func:`labels.decode`."""
     if not spec.sixdof:
-        return primitive.keypoints(np.asarray(rc), bin_to_yaw(np.asarray(yaw_bin), spec.n_rotations), height, spec)
+        return primitive.keypoints(np.asarray(rc), bin_to_yaw(np.asarray(yaw_bin), spec.n_rotations), height, spec, kind)
     return decode(rc, yaw_bin, z, roll_bin, pitch_bin, gripper, spec)
 
 
@@ -106,7 +138,7 @@ class ModelPolicy:
         return labels_to_action(np.array([(p.row, p.col) for p in kps]), np.array([p.yaw_bin for p in kps]),
                                 np.array([p.z for p in kps]), self.spec.roll_pitch_to_bin(np.array([p.roll for p in kps])),
                                 self.spec.roll_pitch_to_bin(np.array([p.pitch for p in kps])), gripper, topdown.height,
-                                self.spec, self.primitive)
+                                self.spec, self.primitive, task_primitive(env))
 
 
 class RandomPolicy:
@@ -138,7 +170,7 @@ class RandomPolicy:
                 out.append(Keypoint.from_euler(self.spec.heightmap.pixel_to_world(rc, height=max(z, surface)),
                                                (rp[0], rp[1], yaw), gripper=float(self.rng.random() < 0.5)))
         if not self.spec.sixdof:
-            return self.primitive.keypoints(np.array(cells), np.array(yaws), topdown.height, self.spec)
+            return self.primitive.keypoints(np.array(cells), np.array(yaws), topdown.height, self.spec, task_primitive(env))
         return KeypointSequence(tuple(out))
 
 
@@ -149,7 +181,8 @@ class OraclePolicy:
     (cell centres, yaw / roll / pitch bin centres, gripper) and executed the way
     :class:`ModelPolicy` executes a prediction of those labels, losing the oracle's execution
     options (straight, speed, hold; approach / retreat become the mode's) through
-    :func:`labels_to_action`, as a prediction is (planar: z from the heightmap).
+    :func:`labels_to_action`, as a prediction is (planar: z from the heightmap; a push task's
+    sweep is rebuilt from its two cells by the task's ``primitive``).
     The score is that of a model that predicts every label exactly: the ceiling the mode's
     discretisation and primitive leave a learned policy.
     """
@@ -167,4 +200,4 @@ class OraclePolicy:
             return action
         y = encode(action, self.labels)
         return labels_to_action(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"], topdown.height,
-                                self.labels, self.primitive)
+                                self.labels, self.primitive, task_primitive(env))

@@ -53,6 +53,13 @@ class Task(TabletopEnv):
     max_steps: int = 10
     variant_default: str = "seen"
     lang_style: str = "goal"  # CLIPort's "goal" (one instruction per episode) or "step"
+    # The planar primitive a policy's two (cell, yaw) predictions become (``cliport6d.policy``):
+    # "pick_place" (CLIPort's default) or "push" (a sweep of the closed fingers, as CLIPort's
+    # sweeping tasks use); demo labels store only the cells, so decoding needs the task's word.
+    primitive: str = "pick_place"
+    # Whether an expert step may lower the reward (a push can knock a block back out of a zone);
+    # where it cannot, the oracle's per-step rewards must never fall (tests/test_tasks.py).
+    reward_can_fall: bool = False
 
     def __init__(self, *args, split: str = "train", variant: str | None = None, **kwargs):
         if split not in SPLITS:

@@ -41,7 +41,9 @@ def test_oracle_solves_and_credit_rises(envs, name):
     res = run_episode(env, ex, SPEC, oracle_act, seed=episode_seed("train", 0))
     assert res.success, f"{name}: oracle failed ({res.failures}, reward {res.reward})"
     rewards = [s.reward for s in res.steps]
-    assert rewards == sorted(rewards) and rewards[-1] == pytest.approx(1.0)
+    assert rewards[-1] == pytest.approx(1.0)
+    if not env.unwrapped.reward_can_fall:
+        assert rewards == sorted(rewards)
     assert 0.0 <= rewards[0] <= 1.0
 
 

@@ -9,7 +9,9 @@ How a move is planned (``Executor._plan``): a turn about the tool axis alone (ti
 pour) is the last joint alone; otherwise a screw motion (a straight line in SE(3), what approaches,
 pulls and pushes need), falling back to RRTConnect towards the inverse-kinematics solution nearest
 the current posture when the screw walk fails or wanders. A keypoint may ask for ``straight`` (the
-screw motion or nothing: no detour while holding a handle or a cup), a lower ``speed`` or a ``hold``.
+screw motion or nothing: no detour while holding a handle or a cup), a lower ``speed`` or a ``hold``;
+a ``push`` keypoint moves its gripper away from the objects (before the descent or after the
+retreat) and expects a closed gripper to hold nothing.
 
 A move whose target no posture can reach fails before any planning (``Executor._unreachable``: beyond
 the arm's reach from the shoulder, or the TCP below the table top), with a reason that says so: a
@@ -30,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cliport6d.actions import Keypoint, KeypointSequence
-from cliport6d.geometry import Pose
+from cliport6d.geometry import Pose, euler_to_quat
 from cliport6d.sim.scene import HOME_QPOS
 
 # ManiSkill's pd_joint_pos gripper command: +1 fully open, -1 fully closed.
@@ -266,15 +268,18 @@ class Executor:
             return None
         j = self.n_arm - 1
         lo, hi = self.planner.joint_limits[j]
+        matched = None
         for sign in (1.0, -1.0):  # the joint's axis may point either way along the tool axis
             q_goal = np.array(start, dtype=np.float64)
             q_goal[j] += sign * angle
             fk = self._fk(q_goal)
             if abs(float(np.dot(fk[3:], goal_base[3:]))) > np.cos(np.deg2rad(3.0) / 2):
-                break
+                matched = q_goal
+                if lo <= q_goal[j] <= hi:  # a half turn matches both ways: take the one within limits
+                    break
         else:
-            return None
-        if not lo <= q_goal[j] <= hi:
+            if matched is None:
+                return None
             return f"plan:tool turn of {np.rad2deg(angle):.0f} deg passes joint {j + 1}'s limit"
         n_pts = max(2, int(np.ceil(abs(angle) / 0.05)) + 1)
         path = np.linspace(start, q_goal, n_pts)
@@ -352,14 +357,20 @@ class Executor:
 
     # ---- actions ----------------------------------------------------------------------------------
     def execute(self, action: KeypointSequence, return_home: bool = True) -> ExecutionResult:
-        """Run every keypoint; a planning or grasp failure stops the action and is reported."""
+        """Run every keypoint; a planning or grasp failure stops the action and is reported.
+
+        A push (every keypoint ``push``) whose descent or sweep cannot be planned is tried once more
+        turned by a half turn about world z: the closed fingers are symmetric under it, and the
+        wrist that sits at a joint limit for one yaw is mid-range for the other. The arm first rises
+        straight back above the start, so the turn is the last joint's alone, away from the objects.
+        """
         self.steps = 0
-        result = ExecutionResult(ok=True)
-        for k, kp in enumerate(action):
-            reason = self._keypoint(kp)
-            if reason is not None:
-                result = ExecutionResult(ok=False, reason=reason, failed_keypoint=k)
-                break
+        result = self._run(action)
+        if not result.ok and all(kp.push for kp in action) and result.reason.split(":")[0] in ("descend", "move"):
+            start = action[0].tcp_pose()
+            if self.move_to(Pose(start.position + [0, 0, action[0].approach], start.quat), straight=True) is None:
+                result = self._run(KeypointSequence(tuple(kp.with_(quat=euler_to_quat(kp.euler + [0.0, 0.0, np.pi]))
+                                                          for kp in action)))
         if return_home:
             if result.ok is False and self.grip_closed:
                 self.set_gripper(False)
@@ -369,20 +380,33 @@ class Executor:
         result.steps = self.steps
         return result
 
+    def _run(self, action: KeypointSequence) -> ExecutionResult:
+        """The keypoints in order, up to the first failure (no return home)."""
+        for k, kp in enumerate(action):
+            reason = self._keypoint(kp)
+            if reason is not None:
+                return ExecutionResult(ok=False, reason=reason, failed_keypoint=k)
+        return ExecutionResult(ok=True)
+
     def _keypoint(self, kp: Keypoint) -> str | None:
         target = kp.tcp_pose()
+        closing = kp.gripper >= 0.5
+        # A push moves the fingers away from the objects: they close above the table (before the
+        # descent) and open once the sweep has risen (after the retreat), never among the blocks.
+        grip_above = kp.push and kp.approach > 0
         if kp.approach > 0:
             above = Pose(target.position + [0, 0, kp.approach], target.quat)
             if (r := self.move_to(above, speed=kp.speed)) is not None:
                 return f"approach:{r}"
+            if grip_above and closing != self.grip_closed:
+                self.set_gripper(closing)
             if (r := self.move_to(target, straight=kp.straight, speed=kp.speed)) is not None:
                 return f"descend:{r}"
         elif (r := self.move_to(target, straight=kp.straight, speed=kp.speed)) is not None:
             return f"move:{r}"
         if kp.hold > 0:
             self.hold(kp.hold)
-        closing = kp.gripper >= 0.5
-        if closing != self.grip_closed:
+        if not kp.push and closing != self.grip_closed:
             self.set_gripper(closing)
             if closing and self.finger_width() < EMPTY_GRASP_WIDTH:
                 return "grasp:empty"
@@ -390,4 +414,6 @@ class Executor:
             up = Pose(target.position + [0, 0, kp.retreat], target.quat)
             if (r := self.move_to(up)) is not None:
                 return f"retreat:{r}"
+        if kp.push and not grip_above and closing != self.grip_closed:
+            self.set_gripper(closing)
         return None
