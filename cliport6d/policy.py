@@ -36,7 +36,7 @@ class PlanarPrimitive:
 
     pick: ``pick_depth`` metres below the highest point around the cell (fingers need depth to
     grasp; the window tolerates sparse cells); place: ``place_clearance`` above the surface there;
-    push: ``push_height`` above the lowest point around each cell (the table beside the objects).
+    push: ``push_height`` above the table (the grid's floor), whatever the map shows at the cells.
     """
 
     pick_depth: float = 0.02
@@ -50,13 +50,10 @@ class PlanarPrimitive:
         keys = ("pick_depth", "place_clearance", "min_z", "window", "push_height")
         return cls(**{k: float(mode[k]) if k != "window" else int(mode[k]) for k in keys if k in mode})
 
-    def _around(self, height: np.ndarray, rc: tuple[int, int]) -> np.ndarray:
+    def surface(self, height: np.ndarray, rc: tuple[int, int]) -> float:
         r, c = rc
         w = self.window
-        return height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1]
-
-    def surface(self, height: np.ndarray, rc: tuple[int, int]) -> float:
-        return float(self._around(height, rc).max())
+        return float(height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1].max())
 
     def keypoints(self, cells: np.ndarray, yaws: np.ndarray, height: np.ndarray, spec: LabelSpec,
                   kind: str = "pick_place") -> KeypointSequence:
@@ -71,8 +68,9 @@ class PlanarPrimitive:
         """
         cells = np.asarray(cells)
         if kind == "push":
-            pos = [spec.heightmap.pixel_to_world(rc, height=float(self._around(height, (int(rc[0]), int(rc[1]))).min())
-                                                 + self.push_height) for rc in cells]
+            # On the table (the grid's floor) at both ends: a sweep that rose over a block at the
+            # end cell would slide over the pile instead of pushing it.
+            pos = [spec.heightmap.pixel_to_world(rc, height=self.push_height) for rc in cells]
             if np.allclose(pos[0][:2], pos[1][:2]):  # both cells the same: a push of the cell's width
                 pos[1] = pos[1] + [spec.heightmap.pixel_size, 0.0, 0.0]
             return push(pos[0], pos[1], approach=spec.approach)
