@@ -38,10 +38,14 @@ class Keypoint:
     while the gripper holds a handle or a cup (a detour would tear the drawer or spill);
     speed: fraction in (0, 1] of the executor's joint speed for the move to this pose;
     hold: seconds to stay at the pose before the gripper acts (e.g. while a tilted cup drains);
-    push: a sweep with the closed fingers (:func:`push`): the pose is reached by a straight motion
-    only, and the gripper acts away from the objects, at the approach point before the descent (or,
-    without an approach, after the retreat), so the fingers close above the table and open after
-    the sweep has left it; a closed gripper is expected to hold nothing (no ``grasp:empty``).
+    push: part of a sweep with the closed fingers (:func:`push`, which also makes its moves
+    ``straight`` and slow): the gripper acts away from the objects, at the approach point before the
+    descent (or, without an approach, after the retreat), so the fingers close above the table and
+    open once the sweep has left it; a closed gripper is expected to hold nothing (no
+    ``grasp:empty``); and the executor may turn a whole push by a half turn about z when the wrist
+    cannot follow it at one yaw (the closed fingers are symmetric). Planar decoding rebuilds a push
+    from its two cells when the task's ``primitive`` is ``push``, so push tasks get these options
+    back from labels.
     """
 
     position: np.ndarray

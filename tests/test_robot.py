@@ -75,3 +75,19 @@ def test_below_the_table_ik_fails_anyway(executor):
     for euler in [(0.0, 0.0, 0.0), (0.0, -np.pi / 2, 0.0)]:
         pose = Keypoint.from_euler([-0.1, 0.0, -TABLE_CLEARANCE - 0.001], euler).tcp_pose()
         assert isinstance(executor._ik_nearest(np.hstack([pose.position, pose.quat]), q), str)
+
+
+@pytest.mark.parametrize("turn", [np.pi - 1e-3, -np.pi + 1e-3])  # a half turn either side of its wrap
+def test_half_turn_about_the_tool_axis_takes_the_way_within_limits(executor, turn):
+    # A half turn reaches the same pose turning the last joint either way; only one stays inside its
+    # limits when the joint starts away from 0 (a push turned for the wrist's sake relies on it).
+    executor.env.reset(seed=0)
+    assert executor.move_to(Keypoint.from_euler([-0.1, -0.1, 0.2], (0.0, 0.0, 0.0)).tcp_pose()) is None
+    q = executor._qpos()
+    assert abs(q[6]) > 0.3
+    plan = executor._tool_roll_plan(Keypoint.from_euler([-0.1, -0.1, 0.2], (0.0, 0.0, turn)).tcp_pose(), q)
+    assert isinstance(plan, dict), plan
+    end = plan["position"][-1]
+    assert np.abs(end[:6] - q[:6]).max() < 0.01 and abs(abs(end[6] - q[6]) - np.pi) < 0.02
+    lo, hi = executor.planner.joint_limits[6]
+    assert lo <= end[6] <= hi
