@@ -116,7 +116,7 @@ def pick_place(pick: Pose | Sequence[float], place: Pose | Sequence[float], pick
 # TCP height of the sweep above the table: the Panda's fingertips reach 9.6 mm below its TCP, so
 # they skim 2.4 mm above the table (no drag on it) and meet a small block low on its side, where it
 # slides instead of tipping over.
-PUSH_HEIGHT = 0.012
+PUSH_HEIGHT = 0.015
 # Fraction of the executor's joint speed for the sweep: slow enough that the blocks slide with the
 # fingers instead of being kicked ahead (CLIPort sweeps at 3 mm per step).
 PUSH_SPEED = 0.25

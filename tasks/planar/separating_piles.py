@@ -26,10 +26,10 @@ PILE_JITTER = 0.001
 FINGER_HALF_DEPTH = 0.00875
 # The oracle starts this far behind a block (clear of it as the fingers descend) ...
 PUSH_BEHIND = 0.01
-# ... and sweeps it this far past the zone's edge (about halfway to the centre), no farther: a push
-# drives the blocks ahead of it as far as the one it aims at, and a deeper sweep shoves the blocks
-# already inside out of the far side.
-INSIDE_DEPTH = 0.035
+# ... and sweeps it this far past the zone's edge, no farther: a push drives the blocks ahead of it
+# as far as the one it aims at, and deeper sweeps (3.5 cm) shoved the blocks already inside out of
+# the far side, back and forth, in one test episode in ten.
+INSIDE_DEPTH = 0.02
 
 
 def _pile_offsets(rng: np.random.RandomState, n: int) -> np.ndarray:
