@@ -114,8 +114,9 @@ def pick_place(pick: Pose | Sequence[float], place: Pose | Sequence[float], pick
 
 # Push primitive (CLIPort's ``primitives.push``, for the Panda's closed fingers instead of a spatula).
 # TCP height of the sweep above the table: the Panda's fingertips reach 9.6 mm below its TCP, so
-# they skim 2.4 mm above the table (no drag on it) and meet a small block low on its side, where it
-# slides instead of tipping over.
+# they pass 5.4 mm above the table (at 2.4 mm, a posture that sagged a few mm dragged the fingers on
+# the table and stalled the sweep) and meet a small block below its middle, where it slides
+# instead of tipping over.
 PUSH_HEIGHT = 0.015
 # Fraction of the executor's joint speed for the sweep: slow enough that the blocks slide with the
 # fingers instead of being kicked ahead (CLIPort sweeps at 3 mm per step).

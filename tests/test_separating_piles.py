@@ -11,6 +11,7 @@ import sapien
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, PUSH_HEIGHT, push
 from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS
 from cliport6d.data.labels import LabelSpec
+from cliport6d.diagnose import landing
 from cliport6d.geometry import HeightmapSpec, wrap_angle
 from cliport6d.policy import OraclePolicy, PlanarPrimitive
 from cliport6d.rollout import observe
@@ -76,6 +77,7 @@ def test_reward_is_the_fraction_of_blocks_inside_the_target_zone(envs):
     u = env.unwrapped
     env.reset(seed=3)
     n = len(u.blocks)
+    assert landing(u, u.oracle()[0].position[:2]) == "block to push"  # the sweep starts just behind one
     for k in range(5):  # five blocks near the target zone's corner: inside in its frame, not in the world's axes
         teleport(env, u.blocks[k], zone_point(u, 0, [0.065, 0.065 - 0.02 * k]))
     for k in range(5, 8):  # three into the distractor zone: no credit

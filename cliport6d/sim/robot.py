@@ -11,7 +11,8 @@ pulls and pushes need), falling back to RRTConnect towards the inverse-kinematic
 the current posture when the screw walk fails or wanders. A keypoint may ask for ``straight`` (the
 screw motion or nothing: no detour while holding a handle or a cup), a lower ``speed`` or a ``hold``;
 a ``push`` keypoint moves its gripper away from the objects (before the descent or after the
-retreat) and expects a closed gripper to hold nothing.
+retreat) and expects a closed gripper to hold nothing; a push whose descent or sweep cannot be
+planned is tried once more turned by a half turn (``Executor.execute``).
 
 A move whose target no posture can reach fails before any planning (``Executor._unreachable``: beyond
 the arm's reach from the shoulder, or the TCP below the table top), with a reason that says so: a
