@@ -74,7 +74,7 @@ class AlignRope(Task):
     target points, 20 points evenly spaced along the goal line (bead ``k`` at ``(k + 1/2) / 20`` of
     the way), the better of the rope's two directions (Ravens matches either end to either
     corner); read from the simulator. Moving one bead may drag others off their points, so the
-    reward can drop between steps (``reward_may_drop``).
+    reward can drop between steps (``reward_can_fall``).
 
     **Success:** every bead on its point (reward 1; Ravens: within 0.01 of 1, which for 20 beads
     is all of them). 2 cm is reachable: the beads' points are as far apart as the beads, so the
@@ -84,7 +84,7 @@ class AlignRope(Task):
 
     max_steps = 20
     lang_style = "goal"
-    reward_may_drop = True
+    reward_can_fall = True
 
     def _load_objects(self, rng, options):
         while True:
