@@ -7,7 +7,7 @@ Only the oracle and options named ``privileged_*`` read simulator state; they ar
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -22,42 +22,50 @@ from cliport6d.perception import TopDown
 PRIMITIVES = ("pick_place", "push")
 
 
-def task_primitive(env: Any) -> str:
-    """The planar primitive of ``env``'s task (``Task.primitive``); ``pick_place`` without a task."""
-    kind = getattr(getattr(env, "unwrapped", None), "primitive", "pick_place")
-    if kind not in PRIMITIVES:
-        raise ValueError(f"unknown planar primitive '{kind}'; expected one of {PRIMITIVES}")
-    return kind
-
-
 @dataclass(frozen=True)
 class PlanarPrimitive:
     """How planar mode turns (cell, yaw) pairs into Panda keypoints, with z from the heightmap.
 
-    pick: ``pick_depth`` metres below the highest point around the cell (fingers need depth to
-    grasp; the window tolerates sparse cells); place: ``place_clearance`` above the surface there;
-    push: ``push_height`` above the table (the grid's floor), whatever the map shows at the cells.
+    kind: ``pick_place`` (CLIPort's) or ``push`` (the task's ``Task.primitive``; demo labels store
+    only the cells, so decoding needs the task's word). pick: ``pick_depth`` metres below the
+    highest point around the cell (fingers need depth to grasp; the window tolerates sparse cells);
+    place: ``place_clearance`` above the surface there; push: ``push_height`` above the table (the
+    grid's floor), whatever the map shows at the cells; approach: metres each keypoint is approached
+    and left along z (None: the mode's ``approach``).
     """
 
+    kind: str = "pick_place"
     pick_depth: float = 0.02
     place_clearance: float = 0.05
     min_z: float = 0.01
     window: int = 1
     push_height: float = PUSH_HEIGHT
+    approach: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in PRIMITIVES:
+            raise ValueError(f"unknown planar primitive '{self.kind}'; expected one of {PRIMITIVES}")
 
     @classmethod
     def from_mode(cls, mode: dict) -> "PlanarPrimitive":
         keys = ("pick_depth", "place_clearance", "min_z", "window", "push_height")
         return cls(**{k: float(mode[k]) if k != "window" else int(mode[k]) for k in keys if k in mode})
 
+    def for_task(self, env: Any) -> "PlanarPrimitive":
+        """This primitive as ``env``'s task uses it: its ``Task.primitive`` kind and the heights its
+        objects need (``Task.primitive_heights``, e.g. a rope's 2 cm lift); unchanged without a task."""
+        task = getattr(env, "unwrapped", None)
+        if task is None:
+            return self
+        return replace(self, kind=getattr(task, "primitive", self.kind), **dict(getattr(task, "primitive_heights", {})))
+
     def surface(self, height: np.ndarray, rc: tuple[int, int]) -> float:
         r, c = rc
         w = self.window
         return float(height[max(0, r - w): r + w + 1, max(0, c - w): c + w + 1].max())
 
-    def keypoints(self, cells: np.ndarray, yaws: np.ndarray, height: np.ndarray, spec: LabelSpec,
-                  kind: str = "pick_place") -> KeypointSequence:
-        """The task's primitive from two (cell, yaw) pairs: ``cells`` (2, 2) int rows / columns,
+    def keypoints(self, cells: np.ndarray, yaws: np.ndarray, height: np.ndarray, spec: LabelSpec) -> KeypointSequence:
+        """The primitive's action from two (cell, yaw) pairs: ``cells`` (2, 2) int rows / columns,
         ``yaws`` (2,) radians, ``height`` (H, W) the top-down height map the cells index.
 
         ``pick_place`` (CLIPort's): grasp at the first, release at the second. ``push``: sweep the
@@ -67,36 +75,34 @@ class PlanarPrimitive:
         executes exactly as the oracle's rounded labels do.
         """
         cells = np.asarray(cells)
-        if kind == "push":
+        lift = spec.approach if self.approach is None else self.approach
+        if self.kind == "push":
             # On the table (the grid's floor) at both ends: a sweep that rose over a block at the
             # end cell would slide over the pile instead of pushing it.
             pos = [spec.heightmap.pixel_to_world(rc, height=self.push_height) for rc in cells]
             if np.allclose(pos[0][:2], pos[1][:2]):  # both cells the same: a push of the cell's width
                 pos[1] = pos[1] + [spec.heightmap.pixel_size, 0.0, 0.0]
-            return push(pos[0], pos[1], approach=spec.approach)
-        if kind != "pick_place":
-            raise ValueError(f"unknown planar primitive '{kind}'; expected one of {PRIMITIVES}")
+            return push(pos[0], pos[1], approach=lift)
         out = []
         for k, (rc, yaw) in enumerate(zip(cells, np.asarray(yaws))):
             surface = self.surface(height, (int(rc[0]), int(rc[1])))
             z = surface - self.pick_depth if k == 0 else surface + self.place_clearance
             pos = spec.heightmap.pixel_to_world(np.asarray(rc), height=max(z, self.min_z))
             out.append(Keypoint.from_euler(pos, (0.0, 0.0, float(yaw)), gripper=GRIPPER_CLOSED if k == 0 else GRIPPER_OPEN,
-                                           approach=spec.approach, retreat=spec.approach))
+                                           approach=lift, retreat=lift))
         return KeypointSequence(tuple(out))
 
 
 def labels_to_action(rc: np.ndarray, yaw_bin: np.ndarray, z: np.ndarray, roll_bin: np.ndarray, pitch_bin: np.ndarray,
-                     gripper: np.ndarray, height: np.ndarray, spec: LabelSpec, primitive: PlanarPrimitive,
-                     kind: str = "pick_place") -> KeypointSequence:
+                     gripper: np.ndarray, height: np.ndarray, spec: LabelSpec, primitive: PlanarPrimitive) -> KeypointSequence:
     """The one way from per-keypoint labels to the executed action, for a model's prediction and
     for ``agent=oracle_labels`` alike: ``rc (K, 2)`` cells, ``yaw_bin``/``roll_bin``/``pitch_bin
     (K,)`` bins, ``z (K,)`` metres above z_min, ``gripper (K,)`` closed probability (or state),
-    ``height (H, W)`` the top-down map the cells index. Planar: ``primitive`` builds the task's
-    ``kind`` of action (``Task.primitive``: pick and place or push, z from the heightmap; z, roll,
-    pitch and gripper are not used); 6-DoF: :func:`labels.decode`."""
+    ``height (H, W)`` the top-down map the cells index. Planar: ``primitive`` (the task's,
+    :meth:`PlanarPrimitive.for_task`: pick and place or push, z from the heightmap; z, roll, pitch
+    and gripper are not used); 6-DoF: :func:`labels.decode`."""
     if not spec.sixdof:
-        return primitive.keypoints(np.asarray(rc), bin_to_yaw(np.asarray(yaw_bin), spec.n_rotations), height, spec, kind)
+        return primitive.keypoints(np.asarray(rc), bin_to_yaw(np.asarray(yaw_bin), spec.n_rotations), height, spec)
     return decode(rc, yaw_bin, z, roll_bin, pitch_bin, gripper, spec)
 
 
@@ -136,7 +142,7 @@ class ModelPolicy:
         return labels_to_action(np.array([(p.row, p.col) for p in kps]), np.array([p.yaw_bin for p in kps]),
                                 np.array([p.z for p in kps]), self.spec.roll_pitch_to_bin(np.array([p.roll for p in kps])),
                                 self.spec.roll_pitch_to_bin(np.array([p.pitch for p in kps])), gripper, topdown.height,
-                                self.spec, self.primitive, task_primitive(env))
+                                self.spec, self.primitive.for_task(env))
 
 
 class RandomPolicy:
@@ -168,7 +174,7 @@ class RandomPolicy:
                 out.append(Keypoint.from_euler(self.spec.heightmap.pixel_to_world(rc, height=max(z, surface)),
                                                (rp[0], rp[1], yaw), gripper=float(self.rng.random() < 0.5)))
         if not self.spec.sixdof:
-            return self.primitive.keypoints(np.array(cells), np.array(yaws), topdown.height, self.spec, task_primitive(env))
+            return self.primitive.for_task(env).keypoints(np.array(cells), np.array(yaws), topdown.height, self.spec)
         return KeypointSequence(tuple(out))
 
 
@@ -198,4 +204,4 @@ class OraclePolicy:
             return action
         y = encode(action, self.labels)
         return labels_to_action(y["rc"], y["yaw_bin"], y["z"], y["roll_bin"], y["pitch_bin"], y["gripper"], topdown.height,
-                                self.labels, self.primitive, task_primitive(env))
+                                self.labels, self.primitive.for_task(env))

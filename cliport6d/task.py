@@ -14,7 +14,8 @@ from __future__ import annotations
 import importlib.util
 import sys
 from pathlib import Path
-from typing import Iterable, Sequence
+from types import MappingProxyType
+from typing import Iterable, Mapping, Sequence
 
 import torch
 
@@ -57,6 +58,10 @@ class Task(TabletopEnv):
     # "pick_place" (CLIPort's default) or "push" (a sweep of the closed fingers, as CLIPort's
     # sweeping tasks use); demo labels store only the cells, so decoding needs the task's word.
     primitive: str = "pick_place"
+    # Heights of that primitive the task's objects need instead of the mode's
+    # (``PlanarPrimitive`` fields: ``approach``, ``place_clearance``, ``pick_depth``; a rope is
+    # lifted only 2 cm, as CLIPort's rope primitive does). Empty: the mode's.
+    primitive_heights: Mapping[str, float] = MappingProxyType({})
     # Whether an expert step may lower the reward (a push can knock a block back out of a zone, a
     # dragged bead pull its neighbours off their points);
     # where it cannot, the oracle's per-step rewards must never fall (tests/test_tasks.py).

@@ -7,6 +7,8 @@ cliport-planar-seen:
   - assembling-kits-seq-seen-colors
   - packing-seen-objects-seq
   - packing-seen-objects-group
+  - separating-piles-seen-colors
+  - align-rope
 cliport-planar-unseen:
   - put-blocks-in-bowls-unseen-colors
   - stack-block-pyramid-seq-unseen-colors
@@ -16,6 +18,7 @@ cliport-planar-unseen:
   - packing-shapes
   - packing-unseen-objects-seq
   - packing-unseen-objects-group
+  - separating-piles-unseen-colors
 sixdof:
   - pour-water-color-seen-colors
   - pour-water-size

@@ -126,3 +126,20 @@ def test_the_outline_leaves_the_goal_side_open(envs):
         assert np.linalg.norm(u.line[1] - u.line[0]) == pytest.approx(mod.SIDE)
         assert u.rope.beads[0] in u.object_roles()["rope"]
     assert len(seen) >= 3
+
+
+def test_a_models_pick_and_place_lifts_the_rope_as_the_oracle_does(envs):
+    """Planar decoding takes the task's primitive heights: a 2 cm lift and a release just above the
+    table (the mode's 10 cm lift would hang half the rope off the bead)."""
+    from cliport6d.data.labels import LabelSpec
+    from cliport6d.policy import PlanarPrimitive
+
+    env = envs(TASK)
+    env.reset(seed=1)
+    spec = LabelSpec(SPEC, 36, 1, 2, False)
+    height = np.zeros(SPEC.shape, np.float32)
+    action = PlanarPrimitive().for_task(env).keypoints(np.array([[100, 60], [150, 90]]), np.zeros(2), height, spec)
+    oracle = env.unwrapped.oracle()
+    assert [kp.approach for kp in action] == [kp.approach for kp in oracle] == [0.02, 0.02]
+    assert action[1].position[2] == pytest.approx(oracle[1].position[2])
+    assert PlanarPrimitive().keypoints(np.array([[100, 60], [150, 90]]), np.zeros(2), height, spec)[0].approach == spec.approach

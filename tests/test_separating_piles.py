@@ -162,10 +162,10 @@ def test_primitive_kind_chooses_the_decode():
     height[50:53, 60:63] = 0.015  # a block at the end cell: the sweep stays on the table all the same
     prim = PlanarPrimitive()
     cells, yaws = np.array([[10, 60], [51, 61]]), np.array([0.3, 0.3])
-    swept = prim.keypoints(cells, yaws, height, spec, "push")
+    swept = PlanarPrimitive(kind="push").keypoints(cells, yaws, height, spec)
     assert [kp.push for kp in swept] == [True, True]
     assert all(kp.position[2] == pytest.approx(PUSH_HEIGHT) for kp in swept)
     picked = prim.keypoints(cells, yaws, height, spec)
     assert [kp.push for kp in picked] == [False, False] and picked[1].position[2] > 0.05
     with pytest.raises(ValueError, match="unknown planar primitive"):
-        prim.keypoints(cells, yaws, height, spec, "suction")
+        PlanarPrimitive(kind="suction")

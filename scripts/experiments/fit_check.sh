@@ -31,7 +31,7 @@ fit() {  # TASK MODE MODEL STEPS [train.py overrides ...]
 }
 for TASK in ${TASKS:-put-blocks-in-bowls-seen-colors open-drawer pour-water-color-seen-colors}; do
   case "$TASK" in
-    put-blocks-in-bowls-* | stack-block-pyramid-* | towers-of-hanoi-* | packing-* | assembling-kits-*)
+    put-blocks-in-bowls-* | stack-block-pyramid-* | towers-of-hanoi-* | packing-* | assembling-kits-* | separating-piles-* | align-rope)
       fit "$TASK" planar_cpu transporter_lang_cpu "$PLANAR_STEPS" "$@" ;;
     *) fit "$TASK" sixdof_cpu transporter_lang_cpu_sixdof "$SIXDOF_STEPS" "$@" ;;  # the 6-DoF tasks (task=vlmbench)
   esac

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 import numpy as np
 import sapien
 
@@ -85,6 +87,8 @@ class AlignRope(Task):
     max_steps = 20
     lang_style = "goal"
     reward_can_fall = True
+    # A model's pick and place lifts and releases the bead as the oracle does (CLIPort's rope primitive).
+    primitive_heights = MappingProxyType({"approach": LIFT, "place_clearance": BEAD_RADIUS + RELEASE_ABOVE})
 
     def _load_objects(self, rng, options):
         while True:
@@ -157,8 +161,8 @@ class AlignRope(Task):
         there, the grasp across the bead's axis and the bead laid along the goal line; end beads
         off their points go first, and beads whose grasp another part of the rope blocks
         (:meth:`_grasp_clear`) are passed over for the next, unless all are. The bead is lifted
-        only ``LIFT`` (CLIPort's rope primitive), so a rounded-label replay, which lifts by the
-        mode's ``approach``, drags the rope differently."""
+        only ``LIFT`` (CLIPort's rope primitive; ``primitive_heights`` gives a model's actions the
+        same lift and release height)."""
         targets, d = self._matched_targets()
         if np.all(d < POS_TOLERANCE):
             return None
