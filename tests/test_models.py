@@ -23,6 +23,7 @@ from cliport6d.models import (
 )
 from cliport6d.models import blocks
 from cliport6d.models.blocks import Conv2d
+from cliport6d.models import transport as transport_mod
 from cliport6d.models.transport import CORRELATIONS, correlate, rotated_crops, rotation_angles
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
@@ -133,7 +134,10 @@ def test_rotated_crop_correlation_finds_the_turned_object(k):
     assert peak == (int(yaw_to_bin(theta, n_rot)), *q)
 
 
-def test_correlation_methods_agree_in_value_and_gradient():
+@pytest.mark.parametrize("chunk_bytes", [None, 1])  # the default chunks, and one query per chunk
+def test_correlation_methods_agree_in_value_and_gradient(monkeypatch, chunk_bytes):
+    if chunk_bytes is not None:
+        monkeypatch.setattr(transport_mod, "FFT_CHUNK_BYTES", chunk_bytes)
     torch.manual_seed(0)
     key = torch.randn(2, 3, 20, 12, dtype=torch.float64)
     kernel = torch.randn(3, 4, 3, 6, 6, dtype=torch.float64)
@@ -260,6 +264,52 @@ def test_padded_keypoints_do_not_change_the_loss(sixdof_model):
     _, a = sixdof_model.loss(batch)
     _, b = sixdof_model.loss(noisy)
     assert {k: float(v) for k, v in a.items()} == pytest.approx({k: float(v) for k, v in b.items()}, rel=1e-5)
+
+
+def test_fft_correlation_gradient_of_one_input_only():
+    """Backward computes only the gradients asked for: a frozen key or frozen kernels."""
+    torch.manual_seed(0)
+    key, kernel, index = torch.randn(2, 3, 20, 12), torch.randn(3, 4, 3, 6, 6), torch.tensor([1, 0, 1])
+    weights = torch.linspace(-1, 1, 3 * 4 * 20 * 12).view(3, 4, 20, 12)
+    both = key.clone().requires_grad_(), kernel.clone().requires_grad_()
+    (correlate(*both, index, "conv") * weights).sum().backward()
+    for i in range(2):
+        args = [key.clone(), kernel.clone()]
+        args[i].requires_grad_()
+        (correlate(*args, index, "fft") * weights).sum().backward()
+        assert args[1 - i].grad is None
+        assert torch.allclose(args[i].grad, both[i].grad, atol=1e-4)
+
+
+@pytest.mark.parametrize("rotation", ["input", "features"])
+def test_repeated_queries_are_shared_exactly(base_cfg, rotation):
+    """Keypoints that crop at the same cell of the same sample share one query network pass; the
+    losses and every gradient equal those of computing each crop on its own."""
+    cfg = copy.deepcopy(base_cfg)
+    cfg["transport"]["query_rotation"] = rotation
+    model = build_model(cfg, SIXDOF)
+    batch = make_batch(model, 2, 4, seed=3)  # keypoints 1-3 crop at keypoints 0-2
+    batch["kp_rc"][:, 2] = batch["kp_rc"][:, 1]  # sample 0 crops at 2 cells
+    batch["kp_rc"][1, 1:3] = batch["kp_rc"][1, 0]  # sample 1 at 1
+    results = []
+    calls = []
+    hook = model.decoder.transport.query_net.register_forward_hook(lambda m, i, o: calls.append(len(i[0])))
+    for share in (True, False):
+        model.decoder.transport.share_repeats = share
+        model.zero_grad(set_to_none=True)
+        total, parts = model.loss(batch)
+        total.backward()
+        results.append(({k: float(v) for k, v in parts.items()},
+                        {n: p.grad.clone() for n, p in model.named_parameters() if p.grad is not None}))
+    hook.remove()
+    model.decoder.transport.share_repeats = True
+    crops = 1 if rotation == "features" else model.n_rotations
+    assert calls == [3 * crops, 6 * crops]  # 6 later keypoints, 3 distinct crops
+    (shared, g_shared), (alone, g_alone) = results
+    assert shared == pytest.approx(alone, rel=1e-5)
+    assert g_shared.keys() == g_alone.keys()
+    for name in g_shared:
+        assert torch.allclose(g_shared[name], g_alone[name], rtol=1e-4, atol=1e-6), name
 
 
 def test_correlation_methods_give_the_same_model_loss(planar_model):

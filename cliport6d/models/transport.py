@@ -9,7 +9,8 @@ rotation ``r``, the same object turned by ``theta_r`` elsewhere on the map.
 All rotations are produced by one ``grid_sample`` call (the ``n_rotations`` sampling grids are
 stacked along the output height) and correlated in one batched operation:
 
-* ``fft`` (default): ``irfft2(rfft2(key) * conj(rfft2(query)))`` summed over channels; O(HW log HW);
+* ``fft`` (default): ``irfft2(rfft2(key) * conj(rfft2(query)))`` summed over channels; O(HW log HW),
+  with a hand-written backward (:class:`_FFTCorrelation`) that works through the queries in chunks;
 * ``unfold``: one batched matmul of the flattened queries with unfolded key windows (in row chunks
   to bound memory);
 * ``conv``: ``F.conv2d`` with the queries as a grouped kernel, as CLIPort does (the baseline).
@@ -41,6 +42,7 @@ from cliport6d.models.streams import ClipFeatures, StreamNet
 CORRELATIONS = ("fft", "unfold", "conv")
 QUERY_ROTATIONS = ("input", "features")
 UNFOLD_CHUNK_BYTES = 128 * 2**20  # working-set bound per row chunk of the unfold correlation
+FFT_CHUNK_BYTES = 4 * 2**20  # spectra of one chunk of queries in the fft correlation
 
 
 def rotation_angles(n_rotations: int, device: torch.device | str = "cpu") -> torch.Tensor:
@@ -107,11 +109,7 @@ def _correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, met
     b, c, hh, ww = key.shape
     n, r, _, h, w = kernel.shape
     if method == "fft":
-        size = (_fast_size(hh + h - 1), _fast_size(ww + w - 1))
-        fk = torch.fft.rfft2(_pad_key(key, h, w, size))  # (B, C, Hf, Wf/2+1)
-        fq = torch.fft.rfft2(kernel, s=size)  # (N, R, C, Hf, Wf/2+1)
-        prod = torch.einsum("ncyx,nrcyx->nryx", fk[index], fq.conj())
-        return torch.fft.irfft2(prod, s=size)[..., :hh, :ww]
+        return _FFTCorrelation.apply(key, kernel, index)
     padded = _pad_key(key[index], h, w)  # (N, C, H + h - 1, W + w - 1)
     if method == "conv":
         out = F.conv2d(padded.reshape(1, n * c, *padded.shape[-2:]), kernel.reshape(n * r, c, h, w), groups=n)
@@ -126,6 +124,77 @@ def _correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, met
             chunks.append(torch.bmm(q, windows).reshape(n, r, y1 - y0, ww))
         return torch.cat(chunks, dim=2)
     raise ValueError(f"unknown correlation {method!r}; expected one of {CORRELATIONS}")
+
+
+def _kernel_spectrum(kernel: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``rfft2(kernel, s=size)`` for ``(..., h, w)`` kernels far smaller than ``size``: the real
+    transform runs on the ``h`` non-zero rows only, then the column transform pads to ``size[0]``."""
+    return torch.fft.fft(torch.fft.rfft(kernel, n=size[1], dim=-1), n=size[0], dim=-2)
+
+
+def _chunks(n: int, bytes_per_query: int) -> list[slice]:
+    step = max(1, FFT_CHUNK_BYTES // max(1, bytes_per_query))
+    return [slice(i, min(n, i + step)) for i in range(0, n, step)]
+
+
+class _FFTCorrelation(torch.autograd.Function):
+    """:func:`correlate` by FFT, ``key (B, C, H, W)``, ``kernel (N, R, C, h, w)``, ``index (N,)`` ->
+    ``(N, R, H, W)``, in float32.
+
+    Autograd through ``rfft2`` / ``einsum`` / ``irfft2`` keeps every query's zero-padded kernel and
+    spectrum (N x R x C maps of the padded size: 230 MB per step for the 6-DoF CPU model) and spends
+    most of a step filling, permuting and page-faulting them. Here the queries go through in chunks
+    of about ``FFT_CHUNK_BYTES`` of spectra, the kernels' spectra are recomputed in backward rather
+    than kept, and the gradients use the correlation identities on the padded grid ``L >= H + h - 1``
+    (no wrap-around): with ``Kp`` the padded key, ``Q`` a kernel and ``G`` the padded output gradient,
+    ``dQ = irfft2(F(Kp) conj(F(G)))[:h, :w]`` and ``dKp = irfft2(sum F(G) F(Q))``. The same sums
+    as the autograd version, in another order (agreement to float32 rounding; tests/test_models.py).
+    """
+
+    @staticmethod
+    def forward(ctx, key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+        b, c, hh, ww = key.shape
+        n, r, _, h, w = kernel.shape
+        size = (_fast_size(hh + h - 1), _fast_size(ww + w - 1))
+        fk = torch.fft.rfft2(_pad_key(key, h, w, size))  # (B, C, Hf, Wf/2+1)
+        out = key.new_empty(n, r, hh, ww)
+        per_query = r * c * size[0] * (size[1] // 2 + 1) * 8
+        for part in _chunks(n, per_query):
+            fq = _kernel_spectrum(kernel[part], size)  # (n, R, C, Hf, Wf/2+1)
+            fkn = fk[index[part]]
+            prod = fkn[:, None, 0] * fq[:, :, 0].conj()
+            for ch in range(1, c):
+                prod += fkn[:, None, ch] * fq[:, :, ch].conj()
+            out[part] = torch.fft.irfft2(prod, s=size)[..., :hh, :ww]
+        ctx.save_for_backward(fk, kernel, index)
+        ctx.geometry = (size, hh, ww, b)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        fk, kernel, index = ctx.saved_tensors
+        size, hh, ww, b = ctx.geometry
+        n, r, c, h, w = kernel.shape
+        need_key, need_kernel = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        grad = grad.contiguous()
+        grad_fk = torch.zeros_like(fk) if need_key else None
+        grad_kernel = kernel.new_empty(kernel.shape) if need_kernel else None
+        per_query = r * c * size[0] * (size[1] // 2 + 1) * 8
+        for part in _chunks(n, per_query):
+            fg = torch.fft.rfft2(grad[part], s=size)  # (n, R, Hf, Wf/2+1): the output gradient, padded
+            if need_key:
+                fq = _kernel_spectrum(kernel[part], size)
+                grad_fk.index_add_(0, index[part], torch.einsum("nryx,nrcyx->ncyx", fg, fq))
+                del fq
+            if need_kernel:
+                cross = fk[index[part]][:, None] * fg[:, :, None].conj()  # (n, R, C, Hf, Wf/2+1)
+                rows = torch.fft.ifft(cross, dim=-2)[..., :h, :]  # only the kernel's rows are needed
+                grad_kernel[part] = torch.fft.irfft(rows, n=size[1], dim=-1)[..., :w]
+        grad_key = None
+        if need_key:
+            kp = torch.fft.irfft2(grad_fk, s=size)
+            grad_key = kp[..., h // 2:h // 2 + hh, w // 2:w // 2 + ww].contiguous()
+        return grad_key, grad_kernel, None
 
 
 def wide_crop_size(crop_size: int, multiple: int = 32) -> int:
@@ -160,6 +229,8 @@ class Transport(nn.Module):
         self.n_rotations, self.crop_size, self.kernel_dim = n_rotations, crop_size, kernel_dim
         self.query_rotation, self.correlation = query_rotation, correlation
         self.query_microbatch = query_microbatch
+        # batch statistics depend on which crops are in the batch: sharing repeats would change them
+        self.share_repeats = not any(isinstance(m, nn.modules.batchnorm._BatchNorm) for m in query_net.modules())
         self.register_buffer("angles", rotation_angles(n_rotations), persistent=False)
 
     def key(self, rgbd: torch.Tensor, clip: ClipFeatures | None, lang: torch.Tensor | None) -> torch.Tensor:
@@ -168,7 +239,21 @@ class Transport(nn.Module):
 
     def queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
                 clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
-        """Query kernels and head context for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col)."""
+        """Query kernels and head context for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col).
+
+        The query network sees only the crop and the sample's sentence, so queries repeated in
+        ``(index, pivot)`` are computed once and shared (6-DoF demos revisit cells: a grasp and the
+        lift above it are two keypoints at one cell, whose successors both crop there).
+        """
+        pairs = torch.cat([index[:, None].to(pivots.dtype), pivots], dim=1)  # (N, 3)
+        unique, inverse = torch.unique(pairs, dim=0, return_inverse=True)
+        if self.share_repeats and len(unique) < len(pairs):
+            q = self._unique_queries(rgbd, unique[:, 0].long(), unique[:, 1:], lang, clip_fn)
+            return Queries(q.kernels[inverse], q.context[inverse])
+        return self._unique_queries(rgbd, index, pivots, lang, clip_fn)
+
+    def _unique_queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
+                        clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
         src = rgbd[index]
         lang = None if lang is None else lang[index]
         kd = self.kernel_dim
