@@ -48,7 +48,11 @@ DEFAULT_VARIANTS = [
     ("cliport_cpu B=8", "cliport_cpu", 8, {}, None),
     ("transporter_lang_cpu B=8", "transporter_lang_cpu", 8, {}, None),
     ("transporter_lang_cpu B=8 bf16", "transporter_lang_cpu", 8, {"precision": "bf16"}, None),
+    ("transporter_lang_cpu B=8 bf16 features", "transporter_lang_cpu", 8,
+     {"precision": "bf16", "transport__query_rotation": "features"}, ("planar_cpu",)),
     ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}, None),
+    ("transporter_lang_cpu B=16 bf16 features", "transporter_lang_cpu", 16,
+     {"precision": "bf16", "transport__query_rotation": "features"}, ("planar_cpu",)),
     ("transporter_lang_cpu_sixdof B=8", "transporter_lang_cpu_sixdof", 8, {}, ("sixdof_cpu",)),
     ("transporter_lang_cpu_sixdof B=8 bf16", "transporter_lang_cpu_sixdof", 8, {"precision": "bf16"}, ("sixdof_cpu",)),
 ]

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One learning experiment on a 2-core CPU (docs/experiments.md, "Policies trained on 2 CPU cores"): demos, one
-# training run at batch 8 for STEPS steps (stopped at 60 minutes of training whatever happens, resumes
-# included: train_minutes=60), every checkpoint
+# training run of the cpu recipe for STEPS steps (stopped at TRAIN_MINUTES, default 60, minutes of training
+# whatever happens, resumes included), every checkpoint
 # on 20 val episodes, the best on 50 test episodes beside the random agent and the oracle, then
 # report.md and the learning curves. Run it on an idle machine. The model is MODEL, by default
 # transporter_lang_cpu for planar modes and transporter_lang_cpu_sixdof for 6-DoF ones;
@@ -22,7 +22,7 @@ mkdir -p "$OUT"
 $PY scripts/demos.py "${COMMON[@]}" split=train n="$N" data_dir="$OUT/data" workers=2
 $PY scripts/demos.py "${COMMON[@]}" split=val n=20 data_dir="$OUT/data" workers=2
 $PY scripts/train.py "${COMMON[@]}" data_dir="$OUT/data" n_demos="$N" n_val_demos=20 run_dir="$RUN" \
-    model="$MODEL" recipe=cpu steps="$STEPS" save_every="$EVERY" val_every="$EVERY" train_minutes=60 threads=2 "$@"
+    model="$MODEL" recipe=cpu steps="$STEPS" save_every="$EVERY" val_every="$EVERY" train_minutes="${TRAIN_MINUTES:-60}" threads=2 "$@"
 $PY scripts/eval.py "${COMMON[@]}" split=val checkpoint=all n_episodes=20 run_dir="$RUN" threads=2
 $PY scripts/eval.py "${COMMON[@]}" split=test checkpoint=best best_by="${BEST_BY:-score}" n_episodes=50 run_dir="$RUN" threads=2 \
     save_viz=true save_video=true viz_episodes=2
