@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -93,9 +94,11 @@ def demo_samples(data_dir: str, task: str, spec) -> list[dict]:
     return DemoDataset(data_dir, [task], "train", N_DEMOS, spec).samples
 
 
-def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, steps: int,
-                data: tuple[str, str] | None = None) -> dict:
-    """Time ``steps`` training steps of one variant; ``data`` (data_dir, task) reads demos."""
+def make_step(model_name: str, mode_name: str, batch: int, overrides: dict,
+              data: tuple[str, str] | None = None) -> tuple[Callable[[], tuple[float, float]], float]:
+    """One variant set up as the trainer sets it up: returns ``step() -> (data seconds, step
+    seconds)``, one whole training step per call, and the trainable parameters in millions.
+    ``data`` (data_dir, task) reads demos instead of making synthetic samples."""
     from bench_model import with_changes
 
     from cliport6d.data.augment import augment_sample
@@ -112,22 +115,32 @@ def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, st
     rng = np.random.default_rng(0)
     samples = synthetic_samples(spec, 32, rng) if data is None else demo_samples(*data, spec)
     max_rotation = np.deg2rad(float(mode_cfg["augment_rotation_deg"]))  # as train.py reads the mode
-    times, data_times = [], []
-    for i in range(steps + 2):
+
+    def step() -> tuple[float, float]:
         t0 = time.perf_counter()
         idx = rng.integers(0, len(samples), batch)
         b = collate([augment_sample(samples[j], spec.heightmap, rng, max_rotation) for j in idx], spec)
         t1 = time.perf_counter()
         total, _ = model.loss(b)
         optimizer_step(total, opt)
-        t2 = time.perf_counter()
+        return t1 - t0, time.perf_counter() - t0
+
+    return step, sum(p.numel() for p in model.trainable_parameters()) / 1e6
+
+
+def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, steps: int,
+                data: tuple[str, str] | None = None) -> dict:
+    """Time ``steps`` training steps of one variant after two warm-up steps."""
+    step, n_train = make_step(model_name, mode_name, batch, overrides, data)
+    times, data_times = [], []
+    for i in range(steps + 2):
+        data_s, step_s = step()
         if i >= 2:
-            times.append(t2 - t0)
-            data_times.append(t1 - t0)
+            times.append(step_s)
+            data_times.append(data_s)
     step_s = statistics.median(times)
-    n_train = sum(p.numel() for p in model.trainable_parameters())
     return {"model": model_name, "mode": mode_name, "batch": batch, "overrides": overrides, "step_s": step_s,
-            "data_s": statistics.median(data_times), "samples_per_s": batch / step_s, "trainable_M": n_train / 1e6,
+            "data_s": statistics.median(data_times), "samples_per_s": batch / step_s, "trainable_M": n_train,
             "steps_timed": len(times), "task": None if data is None else data[1]}
 
 

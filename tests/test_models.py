@@ -869,3 +869,34 @@ def test_z_loss_is_in_pixels():
     assert z_loss([0.10, 0.20]) == 0.0
     assert z_loss([0.10 + pixel / 2, 0.20 - pixel / 2]) == pytest.approx(0.125, rel=1e-5)  # 0.5 * 0.5^2
     assert z_loss([0.20, 0.30]) == pytest.approx(20 - 0.5, rel=1e-5)  # 10 cm = 20 pixels: linear, slope 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["transporter_lang_cpu", "transporter_lang_cpu_sixdof"])
+def test_fast_step_follows_the_exact_loss_curve(variant):
+    """The CPU models' fast step (bf16 streams; the planar model's rotated query features) against
+    the exact one (fp32, the planar query network on every rotated crop): from the same weights
+    and batches, the losses of 40 AdamW steps stay within tolerance of each other and fall alike."""
+    fast = small(model_yaml(variant))
+    exact = dict(fast, precision="fp32", transport=dict(fast["transport"], query_rotation="input"))
+    if variant.endswith("sixdof"):  # its exact reference keeps its own (feature) query rotation
+        exact["transport"]["query_rotation"] = fast["transport"]["query_rotation"]
+    mode = SIXDOF if variant.endswith("sixdof") else PLANAR
+    curves = []
+    for cfg in (exact, fast):
+        model = build_model(cfg, mode)
+        opt = torch.optim.AdamW(model.trainable_parameters(), lr=1e-3)
+        batches = [make_batch(model, 4, mode["max_keypoints"], seed=s) for s in range(2)]
+        losses = []
+        for step in range(40):
+            total, _ = model.loss(batches[step % 2])
+            opt.zero_grad()
+            total.backward()
+            opt.step()
+            losses.append(float(total))
+        curves.append(np.array(losses))
+    exact_curve, fast_curve = curves
+    assert abs(fast_curve[0] - exact_curve[0]) < 0.05 * exact_curve[0]
+    assert np.abs(fast_curve - exact_curve).max() < 0.15 * exact_curve[0]
+    for curve in curves:
+        assert curve[-5:].mean() < 0.7 * curve[:2].mean()

@@ -7,6 +7,7 @@ defaults:
   - transporter
   - _self_
 name: transporter_lang_cpu
+precision: bf16              # an approximation (docs/models.md): 1.3-1.4x the fp32 step (benchmarks/bench_train.py)
 norm: none                   # GroupNorm cost 1.6x the step time (benchmarks/bench_train.py)
 spatial:
   widths: [16, 32, 64, 128]      # stem/level 0 at 1x, then /2, /4, /8: full-resolution work dominates
@@ -23,3 +24,8 @@ fusion:
   transport: concat
   language_input: 4          # sentence-matched input maps (LanguageMatch): put-blocks test 78.7 -> 96.0 (docs/experiments.md)
 crop_size: 32
+transport:
+  # an approximation (docs/models.md): the query network once on an unrotated crop, its features
+  # rotated; 1.2x the step with every rotated crop through it, and the 15-minute put-blocks recipe's
+  # test score (docs/experiments.md)
+  query_rotation: features
