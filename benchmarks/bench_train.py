@@ -43,19 +43,19 @@ ROOT = Path(__file__).resolve().parents[1]
 CODE = ROOT  # the checkout whose cliport6d and configs are measured (--code)
 DEFAULT_TASKS = {"planar_cpu": "put-blocks-in-bowls-seen-colors", "sixdof_cpu": "pour-water-color-seen-colors"}
 N_DEMOS = 10  # episodes per task read with --data_dir
+# The CPU models' defaults train in bf16 with rotated query features (configs/model/
+# transporter_lang_cpu.yaml); the "exact" rows are the fp32 model with every rotated crop through the
+# query network (the defaults before 2026-12-17; the 6-DoF model rotates features in both).
+EXACT = {"precision": "fp32", "transport__query_rotation": "input"}
 # (label, model config, batch size, overrides of the model config, modes it runs in: None = all)
 DEFAULT_VARIANTS = [
     ("cliport_cpu B=1", "cliport_cpu", 1, {}, None),
     ("cliport_cpu B=8", "cliport_cpu", 8, {}, None),
     ("transporter_lang_cpu B=8", "transporter_lang_cpu", 8, {}, None),
-    ("transporter_lang_cpu B=8 bf16", "transporter_lang_cpu", 8, {"precision": "bf16"}, None),
-    ("transporter_lang_cpu B=8 bf16 features", "transporter_lang_cpu", 8,
-     {"precision": "bf16", "transport__query_rotation": "features"}, ("planar_cpu",)),
-    ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}, None),
-    ("transporter_lang_cpu B=16 bf16 features", "transporter_lang_cpu", 16,
-     {"precision": "bf16", "transport__query_rotation": "features"}, ("planar_cpu",)),
+    ("transporter_lang_cpu B=8 exact", "transporter_lang_cpu", 8, EXACT, ("planar_cpu",)),
+    ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}, ("planar_cpu",)),
     ("transporter_lang_cpu_sixdof B=8", "transporter_lang_cpu_sixdof", 8, {}, ("sixdof_cpu",)),
-    ("transporter_lang_cpu_sixdof B=8 bf16", "transporter_lang_cpu_sixdof", 8, {"precision": "bf16"}, ("sixdof_cpu",)),
+    ("transporter_lang_cpu_sixdof B=8 fp32", "transporter_lang_cpu_sixdof", 8, {"precision": "fp32"}, ("sixdof_cpu",)),
 ]
 
 
@@ -253,12 +253,15 @@ def main() -> None:
             f"({platform.processor() or platform.machine()})")
     if ref:
         lines = [head + f"; revision {ref['ref_sha']} and this checkout alternated {args.rounds} times", "",
-                 f"| mode | task | variant | s / step, {ref['ref_sha']} | s / step, this checkout | speed-up |",
-                 "|---|---|---|---|---|---|"]
+                 f"| mode | task | variant | s / step, {ref['ref_sha']} | s / step, this checkout | speed-up | "
+                 f"samples / s, {ref['ref_sha']} | samples / s, this checkout |",
+                 "|---|---|---|---|---|---|---|---|"]
         for r in rows:
             old = f"{r['ref_median_s']:.3f}" if "ref_median_s" in r else "n/a"
             gain = f"**{r['speedup']:.2f}x**" if "speedup" in r else "n/a"
-            lines.append(f"| {r['mode']} | {r['task'] or 'synthetic'} | {r['label']} | {old} | {r['here_median_s']:.3f} | {gain} |")
+            old_rate = f"{r['batch'] / r['ref_median_s']:.2f}" if "ref_median_s" in r else "n/a"
+            lines.append(f"| {r['mode']} | {r['task'] or 'synthetic'} | {r['label']} | {old} | {r['here_median_s']:.3f} | {gain} | "
+                         f"{old_rate} | {r['batch'] / r['here_median_s']:.2f} |")
     else:
         lines = [head, "",
                  "| mode | variant | trainable M | s / step | data s / step | samples / s | vs first row of its mode |",

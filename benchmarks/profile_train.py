@@ -2,7 +2,7 @@
 
     .venv/bin/python benchmarks/profile_train.py [--model transporter_lang_cpu] [--mode planar_cpu]
         [--batch 8] [--set precision=fp32 transport__query_rotation=input ...] [--steps 3]
-        [--threads 2] [--data_dir DATA [--task TASK]] [--out results/benchmarks/profile.json]
+        [--threads 2] [--data_dir DATA [--task TASK]] [--code CHECKOUT] [--out results/benchmarks/profile.json]
 
 The step is ``bench_train.py``'s (augmentation, collation, loss, backward, in-backward AdamW, the
 process set up by ``cpu.configure``), on synthetic samples or on demos (``--data_dir``). Two warm-up
@@ -11,7 +11,9 @@ same number of steps, timed before profiling), then two tables of self CPU time 
 families (convolutions forward / backward, elementwise, FFT, rotated crops and resampling, matmuls,
 softmax and losses, the optimiser, the rest) and the 15 costliest operators. The profiler's own
 overhead makes its per-step total larger than the unprofiled step; read the shares, not the sum.
-``--set`` overrides model config keys (``a__b`` for nested keys, as bench_train's variants do).
+``--set`` overrides model config keys (``a__b`` for nested keys, as bench_train's variants do);
+``--code`` profiles another checkout's ``cliport6d`` with its configs (e.g. a worktree of an older
+revision: ``git worktree add /tmp/old REV``, with ``.deps`` linked into it for the renderer).
 """
 
 from __future__ import annotations
@@ -20,13 +22,11 @@ import argparse
 import json
 import platform
 import statistics
+import sys
 from pathlib import Path
 
-import torch
+import bench_train
 from bench_train import ROOT, make_step
-from torch.profiler import ProfilerActivity, profile
-
-from cliport6d import cpu
 
 # (family, predicate on the operator name), first match wins
 FAMILIES = [
@@ -60,9 +60,16 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--data_dir", default=None)
     ap.add_argument("--task", default=None, help="with --data_dir; default: bench_train's task for the mode")
+    ap.add_argument("--code", default=None, help="the checkout whose cliport6d and configs are profiled")
     ap.add_argument("--out", default=str(ROOT / "results" / "benchmarks" / "profile.json"))
     args = ap.parse_args()
+    if args.code:
+        bench_train.CODE = Path(args.code).resolve()
+        sys.path.insert(0, str(bench_train.CODE))
+    from cliport6d import cpu
+
     cpu.configure(args.threads)
+    from torch.profiler import ProfilerActivity, profile
     from bench_train import DEFAULT_TASKS
     from omegaconf import OmegaConf
 

@@ -105,3 +105,55 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, title: str | No
         fig.savefig(tmp, dpi=100, format="png")
     plt.close(fig)
     return path
+
+
+def _samples(steps: np.ndarray, run: Path) -> np.ndarray:
+    """Training samples seen by ``steps``: the run's ``batch_size`` (config.yaml) times steps."""
+    from omegaconf import OmegaConf
+
+    config = run / "config.yaml"
+    if not config.is_file():
+        raise FileNotFoundError(f"{config} does not exist: training writes it (scripts/train.py run_dir={run})")
+    return steps * int(OmegaConf.load(config).batch_size)
+
+
+def plot_runs(runs: dict[str, str | Path], out: str | Path, title: str | None = None) -> Path:
+    """Several runs on one figure (``{label: run_dir}``): val score and val loss against minutes of
+    training and against training samples (steps x batch: runs of different batch sizes line up);
+    writes the PNG ``out`` and returns its path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), squeeze=False)
+    for label, run_dir in runs.items():
+        run = Path(run_dir)
+        train, val = read_metrics(run)
+        scores = val_scores(run)
+        xs = {"minutes of training": lambda s: _minutes(s, train), "training samples": lambda s: _samples(s, run)}
+        for col, fx in enumerate(xs.values()):
+            if scores:
+                s = np.array([v["step"] for v in scores], np.float64)
+                axes[0, col].errorbar(fx(s), [v["mean_score"] for v in scores], yerr=[v["ci95"] for v in scores],
+                                      marker="o", capsize=3, label=label)
+            if val:
+                v_steps = np.array([r["step"] for r in val], np.float64)
+                axes[1, col].plot(fx(v_steps), [r["val/total"] for r in val], marker="o", label=label)
+    for col, xname in enumerate(("minutes of training", "training samples")):
+        axes[0, col].set_title("val score (95% CI)")
+        axes[0, col].set_ylim(-5, 105)
+        axes[1, col].set_title("val loss")
+        axes[1, col].set_yscale("log")
+        for row in range(2):
+            axes[row, col].set_xlabel(xname)
+            axes[row, col].grid(alpha=0.3)
+            axes[row, col].legend()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(out)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+    return path

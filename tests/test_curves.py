@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from cliport6d.curves import plot_run, read_metrics, val_scores
+from cliport6d.curves import _samples, plot_run, plot_runs, read_metrics, val_scores
 from cliport6d.eval import episode_seeds
 
 TASK = "put-blocks-in-bowls-seen-colors"
@@ -47,6 +47,21 @@ def test_curves_png(tmp_path):
     img = np.asarray(Image.open(path))
     assert img.shape[0] > 300 and img.shape[1] > 600 and img.std() > 0
     assert not list((tmp_path / "run").glob(".*tmp*"))  # written through a temp file, renamed
+
+
+def test_runs_side_by_side_by_samples(tmp_path):
+    from PIL import Image
+
+    for name, batch in (("b8", 8), ("b16", 16)):
+        _write_run(tmp_path / name)
+        (tmp_path / name / "config.yaml").write_text(f"batch_size: {batch}\n")
+    assert _samples(np.array([10.0, 30.0]), tmp_path / "b16").tolist() == [160.0, 480.0]
+    path = plot_runs({"batch 8": tmp_path / "b8", "batch 16": tmp_path / "b16"}, tmp_path / "both.png")
+    img = np.asarray(Image.open(path))
+    assert img.shape[0] > 300 and img.shape[1] > 600 and img.std() > 0
+    (tmp_path / "b8" / "config.yaml").unlink()
+    with pytest.raises(FileNotFoundError, match="config.yaml does not exist"):
+        plot_runs({"batch 8": tmp_path / "b8"}, tmp_path / "again.png")
 
 
 def test_missing_or_corrupt_metrics_name_the_file(tmp_path):

@@ -153,7 +153,7 @@ class _FFTCorrelation(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-        b, c, hh, ww = key.shape
+        _, c, hh, ww = key.shape
         n, r, _, h, w = kernel.shape
         size = (_fast_size(hh + h - 1), _fast_size(ww + w - 1))
         fk = torch.fft.rfft2(_pad_key(key, h, w, size))  # (B, C, Hf, Wf/2+1)
@@ -167,13 +167,13 @@ class _FFTCorrelation(torch.autograd.Function):
                 prod += fkn[:, None, ch] * fq[:, :, ch].conj()
             out[part] = torch.fft.irfft2(prod, s=size)[..., :hh, :ww]
         ctx.save_for_backward(fk, kernel, index)
-        ctx.geometry = (size, hh, ww, b)
+        ctx.geometry = (size, hh, ww)
         return out
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         fk, kernel, index = ctx.saved_tensors
-        size, hh, ww, b = ctx.geometry
+        size, hh, ww = ctx.geometry
         n, r, c, h, w = kernel.shape
         need_key, need_kernel = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
         grad = grad.contiguous()
@@ -248,11 +248,11 @@ class Transport(nn.Module):
         pairs = torch.cat([index[:, None].to(pivots.dtype), pivots], dim=1)  # (N, 3)
         unique, inverse = torch.unique(pairs, dim=0, return_inverse=True)
         if self.share_repeats and len(unique) < len(pairs):
-            q = self._unique_queries(rgbd, unique[:, 0].long(), unique[:, 1:], lang, clip_fn)
+            q = self._compute_queries(rgbd, unique[:, 0].long(), unique[:, 1:], lang, clip_fn)
             return Queries(q.kernels[inverse], q.context[inverse])
-        return self._unique_queries(rgbd, index, pivots, lang, clip_fn)
+        return self._compute_queries(rgbd, index, pivots, lang, clip_fn)
 
-    def _unique_queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
+    def _compute_queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
                         clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
         src = rgbd[index]
         lang = None if lang is None else lang[index]

@@ -22,7 +22,7 @@ mode:
 model:
   name: transporter_lang_cpu
   init_seed: 0
-  precision: fp32
+  precision: bf16
   streams:
   - spatial
   lateral: false
@@ -49,7 +49,7 @@ model:
   transport:
     kernel_dim: 3
     correlation: fft
-    query_rotation: input
+    query_rotation: features
     query_microbatch: null
   heads:
     pick_yaw: true
@@ -80,8 +80,8 @@ model:
     freeze: true
     config: {}
 task: put-blocks-in-bowls-seen-colors
-n_demos: 10
-n_val_demos: 5
+n_demos: 60
+n_val_demos: 10
 data_dir: outputs/quickstart/data
 run_dir: outputs/quickstart/run
 steps: 500
@@ -90,7 +90,7 @@ seed: 0
 resume: false
 stop_at: null
 time_limit_min: null
-train_minutes: null
+train_minutes: 6
 log_every: 10
 val_every: 250
 save_every: 250
@@ -101,8 +101,8 @@ optim:
   grad_clip: null
   step_in_backward: auto
   moments: fp32
-  lr: 0.0005
+  lr: 0.0007
   schedule: cosine
   warmup_steps: 50
 log_level: WARNING
-batch_size: 8
+batch_size: 16
