@@ -70,11 +70,10 @@ def main() -> None:
 
     cpu.configure(args.threads)
     from torch.profiler import ProfilerActivity, profile
+    import yaml
     from bench_train import DEFAULT_TASKS
-    from omegaconf import OmegaConf
 
-    overrides = {k: OmegaConf.create({"v": v}).v if v not in ("fp32", "bf16") else v
-                 for k, v in (kv.split("=", 1) for kv in args.set)}
+    overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}  # typed as in YAML
     data = (str(Path(args.data_dir).resolve()), args.task or DEFAULT_TASKS[args.mode]) if args.data_dir else None
     step, _ = make_step(args.model, args.mode, args.batch, overrides, data)
     for _ in range(2):

@@ -126,12 +126,6 @@ def _correlate(key: torch.Tensor, kernel: torch.Tensor, index: torch.Tensor, met
     raise ValueError(f"unknown correlation {method!r}; expected one of {CORRELATIONS}")
 
 
-def _kernel_spectrum(kernel: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
-    """``rfft2(kernel, s=size)`` for ``(..., h, w)`` kernels far smaller than ``size``: the real
-    transform runs on the ``h`` non-zero rows only, then the column transform pads to ``size[0]``."""
-    return torch.fft.fft(torch.fft.rfft(kernel, n=size[1], dim=-1), n=size[0], dim=-2)
-
-
 def _chunks(n: int, bytes_per_query: int) -> list[slice]:
     step = max(1, FFT_CHUNK_BYTES // max(1, bytes_per_query))
     return [slice(i, min(n, i + step)) for i in range(0, n, step)]
@@ -144,8 +138,9 @@ class _FFTCorrelation(torch.autograd.Function):
     Autograd through ``rfft2`` / ``einsum`` / ``irfft2`` keeps every query's zero-padded kernel and
     spectrum (N x R x C maps of the padded size: 230 MB per step for the 6-DoF CPU model) and spends
     most of a step filling, permuting and page-faulting them. Here the queries go through in chunks
-    of about ``FFT_CHUNK_BYTES`` of spectra, the kernels' spectra are recomputed in backward rather
-    than kept, and the gradients use the correlation identities on the padded grid ``L >= H + h - 1``
+    of about ``FFT_CHUNK_BYTES`` of spectra (small enough to be reused from cache and the allocator),
+    the kernels' spectra are recomputed in backward rather than kept, and the gradients use the
+    correlation identities on the padded grid ``L >= H + h - 1``
     (no wrap-around): with ``Kp`` the padded key, ``Q`` a kernel and ``G`` the padded output gradient,
     ``dQ = irfft2(F(Kp) conj(F(G)))[:h, :w]`` and ``dKp = irfft2(sum F(G) F(Q))``. The same sums
     as the autograd version, in another order (agreement to float32 rounding; tests/test_models.py).
@@ -160,7 +155,7 @@ class _FFTCorrelation(torch.autograd.Function):
         out = key.new_empty(n, r, hh, ww)
         per_query = r * c * size[0] * (size[1] // 2 + 1) * 8
         for part in _chunks(n, per_query):
-            fq = _kernel_spectrum(kernel[part], size)  # (n, R, C, Hf, Wf/2+1)
+            fq = torch.fft.rfft2(kernel[part], s=size)  # (n, R, C, Hf, Wf/2+1)
             fkn = fk[index[part]]
             prod = fkn[:, None, 0] * fq[:, :, 0].conj()
             for ch in range(1, c):
@@ -183,13 +178,12 @@ class _FFTCorrelation(torch.autograd.Function):
         for part in _chunks(n, per_query):
             fg = torch.fft.rfft2(grad[part], s=size)  # (n, R, Hf, Wf/2+1): the output gradient, padded
             if need_key:
-                fq = _kernel_spectrum(kernel[part], size)
+                fq = torch.fft.rfft2(kernel[part], s=size)
                 grad_fk.index_add_(0, index[part], torch.einsum("nryx,nrcyx->ncyx", fg, fq))
                 del fq
             if need_kernel:
                 cross = fk[index[part]][:, None] * fg[:, :, None].conj()  # (n, R, C, Hf, Wf/2+1)
-                rows = torch.fft.ifft(cross, dim=-2)[..., :h, :]  # only the kernel's rows are needed
-                grad_kernel[part] = torch.fft.irfft(rows, n=size[1], dim=-1)[..., :w]
+                grad_kernel[part] = torch.fft.irfft2(cross, s=size)[..., :h, :w]
         grad_key = None
         if need_key:
             kp = torch.fft.irfft2(grad_fk, s=size)
