@@ -86,7 +86,8 @@ def main() -> None:
     total = sum(ms for _, ms, _ in ops)
     families: dict[str, float] = {}
     for name, ms, _ in ops:
-        families[family(name)] = families.get(family(name), 0.0) + ms
+        kind = family(name)
+        families[kind] = families.get(kind, 0.0) + ms
     what = (f"{args.model} on {args.mode}, batch {args.batch}{', ' + ' '.join(args.set) if args.set else ''}, "
             f"{'demos of ' + data[1] if data else 'synthetic samples'}, {args.threads} threads "
             f"({platform.processor() or platform.machine()})")

@@ -239,11 +239,12 @@ class Transport(nn.Module):
         ``(index, pivot)`` are computed once and shared (6-DoF demos revisit cells: a grasp and the
         lift above it are two keypoints at one cell, whose successors both crop there).
         """
-        pairs = torch.cat([index[:, None].to(pivots.dtype), pivots], dim=1)  # (N, 3)
-        unique, inverse = torch.unique(pairs, dim=0, return_inverse=True)
-        if self.share_repeats and len(unique) < len(pairs):
-            q = self._compute_queries(rgbd, unique[:, 0].long(), unique[:, 1:], lang, clip_fn)
-            return Queries(q.kernels[inverse], q.context[inverse])
+        if self.share_repeats:
+            pairs = torch.cat([index[:, None].to(pivots.dtype), pivots], dim=1)  # (N, 3)
+            unique, inverse = torch.unique(pairs, dim=0, return_inverse=True)
+            if len(unique) < len(pairs):
+                q = self._compute_queries(rgbd, unique[:, 0].long(), unique[:, 1:], lang, clip_fn)
+                return Queries(q.kernels[inverse], q.context[inverse])
         return self._compute_queries(rgbd, index, pivots, lang, clip_fn)
 
     def _compute_queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
