@@ -421,7 +421,7 @@ def landing(task: Any, xy: np.ndarray) -> str | None:
 
 def diagnose_execution(model, spec: LabelSpec, mode: dict, camera: dict, task: str, split: str, seeds: Sequence[int],
                        privileged_keypoint_count: bool = False, privileged_gripper: bool = False,
-                       progress: bool = True) -> dict:
+                       progress: bool = True, turn_unreachable: bool = True) -> dict:
     """The model policy on ``seeds`` in the simulator, as ``scripts/eval.py`` runs it; per episode
     and step the execution's outcome, and a count of (failed keypoint index, reason)."""
     from cliport6d.policy import ModelPolicy
@@ -432,7 +432,7 @@ def diagnose_execution(model, spec: LabelSpec, mode: dict, camera: dict, task: s
     env = make_task(task, split=split, camera=camera)
     try:
         env.reset(seed=0)
-        executor = Executor(env)
+        executor = Executor(env, turn_unreachable=turn_unreachable)
         policy = ModelPolicy(model, spec, mode, privileged_keypoint_count=privileged_keypoint_count,
                              privileged_gripper=privileged_gripper)
         landed: list[list[str | None]] = []
@@ -682,7 +682,7 @@ def diagnose(cfg: DictConfig) -> dict:
         raise ValueError(f"diagnose one task at a time; task={cfg.task} names {len(tasks)}: {tasks}")
     task, split, n_demos = tasks[0], str(cfg.split), int(cfg.n_demos)
     ckpt_path = Path(str(cfg.checkpoint))
-    ck = load_checkpoint(ckpt_path, map_location=device)
+    ck = load_checkpoint(ckpt_path, map_location=device, trust=bool(cfg.trust_checkpoint))
     model = ck.model.eval()
     # The grid and bins are the checkpoint's; the demo files must be on that grid (read_episode
     # names the file and both grids otherwise), and their angles are binned with its bins.
@@ -714,7 +714,7 @@ def diagnose(cfg: DictConfig) -> dict:
         result["execution"] = diagnose_execution(
             model, spec, mode, camera, task, split, [h["seed"] for h in headers.values()],
             privileged_keypoint_count=bool(cfg.privileged_keypoint_count), privileged_gripper=bool(cfg.privileged_gripper),
-            progress=bool(cfg.progress))
+            progress=bool(cfg.progress), turn_unreachable=bool(cfg.turn_unreachable))
     result["config"] = OmegaConf.to_container(cfg, resolve=True)
     out = Path(str(cfg.out_dir))
     out.mkdir(parents=True, exist_ok=True)

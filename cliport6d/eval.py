@@ -24,6 +24,7 @@ from tqdm import tqdm
 from cliport6d import cpu
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
+from cliport6d.journal import EpisodeJournal, holds_episodes, journal_file, journal_key
 from cliport6d.models import CheckpointError, load_checkpoint
 from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
 from cliport6d.rollout import run_episode
@@ -103,7 +104,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     mode = OmegaConf.to_container(cfg.mode, resolve=True)
     if cfg.agent == "model":
         # The eval's mode must be the one the model was trained with (an error names the difference).
-        agents = [(p, load_checkpoint(p, mode_cfg=mode)) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split, str(cfg.best_by))]
+        agents = [(p, load_checkpoint(p, mode_cfg=mode, trust=bool(cfg.trust_checkpoint))) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split, str(cfg.best_by))]
     elif cfg.agent in ("random", "oracle", "oracle_labels"):
         agents = [(None, None)]
     else:
@@ -112,9 +113,22 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     for ckpt_path, ck in agents:
         spec = LabelSpec.from_config(mode)
         for task in tasks:
+            ck_name = ckpt_path.name if ckpt_path is not None else "-"
+            n_demos = ck.extra.get("n_demos") if ck is not None else None
+            result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
+            seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
+            config = OmegaConf.to_container(cfg, resolve=True)
+            key = journal_key(result_file, config, ckpt_path)
+            if cfg.skip_done and holds_episodes(result_file, key, seeds):
+                print(f"{result_file}: already evaluated with this checkpoint and config (skip_done=true): kept")
+                written.append(result_file)
+                continue
+            journal = EpisodeJournal(journal_file(result_file), key)
+            if journal.done:
+                print(f"{journal.path}: {sum(s in journal.done for s in seeds)} of {len(seeds)} episodes already run")
             env = make_task(task, split=cfg.split, camera=camera)
             env.reset(seed=0)
-            executor = Executor(env)
+            executor = Executor(env, turn_unreachable=bool(cfg.turn_unreachable))
             if ck is not None:
                 policy = ModelPolicy(ck.model, spec, mode, privileged_keypoint_count=bool(cfg.privileged_keypoint_count),
                                      privileged_gripper=bool(cfg.privileged_gripper))
@@ -122,26 +136,27 @@ def evaluate(cfg: DictConfig) -> list[Path]:
                 policy = RandomPolicy(spec, mode, seed=int(cfg.seed))
             else:
                 policy = OraclePolicy(spec if cfg.agent == "oracle_labels" else None, mode)
-            ck_name = ckpt_path.name if ckpt_path is not None else "-"
-            n_demos = ck.extra.get("n_demos") if ck is not None else None
-            result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
-            episodes, seconds = [], []
-            seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
             n_recorded = min(len(seeds), int(cfg.viz_episodes)) if cfg.save_viz or cfg.save_video else 0
             for i, seed in enumerate(tqdm(seeds, desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")):
+                if seed in journal.done:
+                    continue
                 record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if i < n_recorded else None
+                if hasattr(policy, "reseed"):
+                    policy.reseed(seed)
                 start = time.perf_counter()
                 res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and cfg.save_video)
-                seconds.append(time.perf_counter() - start)
+                elapsed = time.perf_counter() - start
                 if record is not None:
                     record.finish(res, env)
                 reasons = res.failures
                 if not res.success and res.stopped == "max_steps":
                     reasons = reasons + ["timeout"]
-                episodes.append({"seed": seed, "score": 100 * res.reward, "success": res.success, "steps": len(res.steps),
-                                 "stopped": res.stopped, "failures": reasons,
-                                 "instructions": sorted({s.instruction for s in res.steps})})
+                journal.append({"seed": seed, "score": 100 * res.reward, "success": res.success, "steps": len(res.steps),
+                                "stopped": res.stopped, "failures": reasons,
+                                "instructions": sorted({s.instruction for s in res.steps})}, elapsed)
             env.close()
+            episodes = [journal.done[s]["episode"] for s in seeds]
+            seconds = [journal.done[s]["seconds"] for s in seeds]
             scores = np.array([e["score"] for e in episodes])
             summary = {
                 "n_episodes": len(episodes), "mean_score": float(scores.mean()),
@@ -153,9 +168,11 @@ def evaluate(cfg: DictConfig) -> list[Path]:
             result = {"task": task, "split": cfg.split, "agent": cfg.agent,
                       "model": ck.model_cfg.get("name", "model") if ck is not None else cfg.agent,
                       "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
+                      "checkpoint_sha256": key["checkpoint_sha256"],
                       "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
-                      "summary": summary, "episodes": episodes, "config": OmegaConf.to_container(cfg, resolve=True)}
+                      "summary": summary, "episodes": episodes, "config": config}
             path = write_json_atomic(result_file, result)
+            journal.remove()
             if seconds:
                 write_json_atomic(timing_file(result_file), {
                     "result": result_file.name, "threads": torch.get_num_threads(), "recorded_episodes": n_recorded,

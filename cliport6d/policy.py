@@ -152,10 +152,16 @@ class RandomPolicy:
     def __init__(self, spec: LabelSpec, mode: dict, seed: int = 0, min_height: float = 0.01):
         self.spec = spec
         self.primitive = PlanarPrimitive.from_mode(mode)
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.min_height = min_height
         self.privileged = False
         self.last_prediction = None
+
+    def reseed(self, episode_seed: int) -> None:
+        """Draw the next episode's actions from (seed, episode seed) alone, so that an episode's
+        outcome does not depend on which episodes ran before it (a resumed evaluation skips some)."""
+        self.rng = np.random.default_rng([self.seed, episode_seed])
 
     def __call__(self, topdown: TopDown, instruction: str, env: Any) -> KeypointSequence:
         h, w = self.spec.heightmap.shape

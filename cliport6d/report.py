@@ -109,8 +109,24 @@ def timing_section(table: ResultsTable) -> list[str]:
             "| agent | column | episodes | mean s | median s | max s | threads |", "|---|---|---|---|---|---|---|", *lines]
 
 
-def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test") -> Path:
-    """Gather results under ``folders`` into ``out_dir/report.md`` and ``report.csv``."""
+def mean_cell(table: ResultsTable, row: str, tasks: list[str]) -> str:
+    """The mean score and success rate of ``row`` over the columns of ``tasks`` (each task's
+    largest demo count), with how many of them it has when not all."""
+    got = []
+    for t in tasks:
+        cols = [c for c in table.columns if c[0] == t and (row, c) in table.cells]
+        if cols:
+            got.append(table.cells[(row, max(cols, key=lambda c: c[1] or 0))]["summary"])
+    if not got:
+        return "-"
+    text = f"{sum(s['mean_score'] for s in got) / len(got):.1f} ({100 * sum(s['success_rate'] for s in got) / len(got):.0f}%)"
+    return text if len(got) == len(tasks) else f"{text}, {len(got)} of {len(tasks)} tasks"
+
+
+def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test",
+                 mean_over: list[str] | None = None) -> Path:
+    """Gather results under ``folders`` into ``out_dir/report.md`` and ``report.csv``; with
+    ``mean_over`` (task names), a last column gives each row's mean over those tasks."""
     folders = list(folders)
     results = load_results(folders, split)
     if not results:
@@ -121,7 +137,8 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
     md = [f"# Results ({split} split)", "",
           "Mean score (0-100, CLIPort's partial-credit scale) +- 95% confidence interval over episodes; "
           "success rate in brackets. Rows marked (privileged) read simulator state at test time.", "",
-          "| agent | " + " | ".join(table.header()) + " |", "|---|" + "---|" * len(table.columns)]
+          "| agent | " + " | ".join(table.header()) + (f" | mean over {len(mean_over)} tasks" if mean_over else "") + " |",
+          "|---|" + "---|" * (len(table.columns) + bool(mean_over))]
     csv_rows = [["agent", "task", "n_demos", "mean_score", "ci95", "success_rate", "n_episodes", "checkpoint", "file"]]
     for name in table.rows:
         cells = []
@@ -134,12 +151,17 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
             cells.append(cell_text(r))
             csv_rows.append([name, c[0], c[1], f"{s['mean_score']:.2f}", f"{s['ci95']:.2f}", f"{s['success_rate']:.3f}",
                              s["n_episodes"], r["checkpoint"], r["_file"]])
+        if mean_over:
+            cells.append(mean_cell(table, name, mean_over))
         md.append(f"| {name} | " + " | ".join(cells) + " |")
     for name in table.rows:
         for c, title in zip(table.columns, table.header()):
             if rs := table.hidden.get((name, c)):
                 md += ["", f"{name}, {title}: the cell shows {_which(table.cells[(name, c)])}; also evaluated: "
                        + "; ".join(f"{_which(r)}: {cell_text(r)}" for r in rs) + "."]
+    if mean_over:
+        md += ["", f"Mean over {len(mean_over)} tasks: the unweighted mean score (success rate) over "
+               + ", ".join(mean_over) + "; a row with fewer of them says how many."]
     md += timing_section(table)
     md += ["", "Episodes per cell: " + ", ".join(sorted({str(r['summary']['n_episodes']) for r in results})) + ".",
            "Sources: " + ", ".join(sorted({str(Path(r['_file']).parent) for r in results})) + "."]

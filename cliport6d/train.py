@@ -11,6 +11,7 @@ gradients all-reduced); run plainly it is one process.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -29,6 +30,7 @@ from cliport6d.data.labels import LabelSpec
 from cliport6d.io import write_text_atomic
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
 from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
+from cliport6d.runlock import run_lock
 from cliport6d.task import expand_tasks
 
 
@@ -149,10 +151,51 @@ def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoData
                            f"task from the val split: {e}; or set n_val_demos=0 to train without validation") from e
 
 
+# train.yaml keys a resumed run may change: where files are, how long and how often this process
+# works, what it logs; everything else decides the weights, so a resume that changes it is refused.
+RESUMABLE_KEYS = ("resume", "trust_checkpoint", "stop_at", "time_limit_min", "train_minutes", "log_every", "val_every",
+                  "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level")
+
+
+def check_resume_config(stored: dict | None, current: dict, where: Path) -> None:
+    """Refuse to resume the run whose last checkpoint ``where`` was written under ``stored`` with
+    ``current``, a config that differs outside :data:`RESUMABLE_KEYS`. Keys newer than the
+    checkpoint are not compared, nor ``model`` / ``mode`` (:func:`load_checkpoint` compares those)."""
+    if stored is None:
+        return
+
+    def changed(a: dict, b: dict, prefix: str) -> list[str]:
+        out = []
+        for k in sorted(set(a) & set(b)):
+            if not prefix and k in (*RESUMABLE_KEYS, "model", "mode"):
+                continue
+            if isinstance(a[k], dict) and isinstance(b[k], dict):
+                out += changed(a[k], b[k], f"{prefix}{k}.")
+            elif a[k] != b[k]:
+                out.append(f"{prefix}{k}: {a[k]!r} -> {b[k]!r}")
+        return out
+
+    diffs = changed(stored, current, "")
+    if diffs:
+        raise ValueError(f"resume=true with another config than {where} was trained with: " + "; ".join(diffs[:8])
+                         + f". Restore those settings, or train into a new run_dir (a resume may change only "
+                         f"{', '.join(RESUMABLE_KEYS)})")
+
+
+class NonFiniteLossError(FloatingPointError):
+    """Training met a NaN or infinite loss."""
+
+
 def train(cfg: DictConfig) -> Path:
-    """Train per ``cfg`` (configs/train.yaml); returns the run folder."""
+    """Train per ``cfg`` (configs/train.yaml); returns the run folder. Rank 0 holds the run
+    folder's lock (:func:`cliport6d.runlock.run_lock`) throughout: one training per folder."""
     cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
     rank, world = _dist()
+    with run_lock(cfg.run_dir) if rank == 0 else contextlib.nullcontext():
+        return _train(cfg, rank, world)
+
+
+def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     device = torch.device(cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
@@ -169,7 +212,8 @@ def train(cfg: DictConfig) -> Path:
     elapsed0 = 0.0  # training seconds before this process (resume), for curves against wall-clock
     last = ckdir / "last.pt"
     if cfg.resume and last.exists():
-        ck = load_checkpoint(last, cfg.model, mode, map_location=device)
+        ck = load_checkpoint(last, cfg.model, mode, map_location=device, trust=bool(cfg.trust_checkpoint))
+        check_resume_config(ck.extra.get("config"), OmegaConf.to_container(cfg, resolve=True), last)
         model = ck.model
         start = int(ck.extra["step"])
         elapsed0 = float(ck.extra.get("elapsed_s", 0.0))
@@ -230,6 +274,11 @@ def train(cfg: DictConfig) -> Path:
         batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment),
                                              max_rotation=max_rotation)), device)
         total, parts = net(batch)
+        if not bool(torch.isfinite(total)):  # before backward: the optimiser steps inside it
+            raise NonFiniteLossError(
+                f"step {step + 1}: the loss is {float(total)} (" + ", ".join(f"{k} {float(v):.4g}" for k, v in parts.items())
+                + f"); stopped before updating the weights. The last good checkpoint is kept "
+                f"({ckdir / 'last.pt'} if it exists); lower optim.lr, set optim.grad_clip, or check the demos of this batch")
         optimizer_step(total, opt, params, cfg.optim.grad_clip)
         sched.step()
         done = step + 1

@@ -6,6 +6,7 @@ defaults:
   - override hydra/job_logging: cliport6d   # log_level below
 
 checkpoint: ???       # a training run's checkpoints/stepNNNNNNN.pt or last.pt
+trust_checkpoint: false  # true: unpickle a checkpoint that holds more than tensors (runs code it carries)
 data_dir: data
 task: put-blocks-in-bowls-seen-colors
 split: train          # the demo folder <data_dir>/<task>-<split>/ (and the split the simulator uses)
@@ -16,6 +17,7 @@ execute: false        # also run the model policy in the simulator on the demos'
 device: auto          # auto | cpu | cuda
 threads: null         # torch CPU threads (null: torch's default)
 progress: true        # tqdm bars
+turn_unreachable: true   # execute=true: as evaluation (configs/eval.yaml)
 # VLMbench's protocol reads the oracle at test time (execute=true only); marked in the output.
 privileged_keypoint_count: false
 privileged_gripper: false

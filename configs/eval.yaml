@@ -9,9 +9,11 @@ task: put-blocks-in-bowls-seen-colors
 split: test
 agent: model          # model | random | oracle | oracle_labels (the oracle rounded to the mode's labels)
 checkpoint: best      # best (highest val score) | all | last | /path/to/checkpoint.pt
+trust_checkpoint: false  # true: unpickle a checkpoint that holds more than tensors (runs code it carries)
 best_by: score        # checkpoint=best ranks val results by: score (mean, CLIPort) | success (success rate)
 n_episodes: 100
 demo_seeds: null      # DATA_DIR: evaluate on the seeds of the demos there (split=train: the fit check)
+skip_done: false      # true: keep a result JSON already written for this checkpoint (same SHA-256), config and seeds
 run_dir: runs/${agent}
 seed: 0               # the random agent's seed
 threads: null
@@ -19,6 +21,7 @@ save_viz: false       # pick heatmap and place volume PNGs for each step
 save_video: false     # GIF of the front camera at each decision point
 viz_episodes: 3       # how many episodes get pictures
 video_camera: front
+turn_unreachable: true   # an action with a pose no posture reaches runs turned a half turn about its tool axes, if that reaches (cliport6d/sim/robot.py)
 # VLMbench's protocol reads the oracle at test time; these are privileged and marked in reports.
 privileged_keypoint_count: false
 privileged_gripper: false

@@ -15,6 +15,7 @@ steps: 1000
 augment: true         # SE(2) rotation (up to the mode's augment_rotation_deg) + translation of maps and labels
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
+trust_checkpoint: false  # true: unpickle a checkpoint that holds more than tensors (runs code it carries)
 stop_at: null         # end this process after this step (split a run into time-limited jobs)
 time_limit_min: null  # or after this many minutes of training in this process (a checkpoint is written)
 train_minutes: null   # the run's training budget, counted across resumes: no step starts after it

@@ -1,10 +1,11 @@
 """Gather evaluation results into a CLIPort-style table and a static HTML browser.
 
-    .venv/bin/python scripts/report.py OUT_DIR [RESULT_FOLDER ...] [--split test]
+    .venv/bin/python scripts/report.py OUT_DIR [RESULT_FOLDER ...] [--split test] [--mean-over TASK ...]
 
 Reads every result JSON under the result folders (default: OUT_DIR itself), e.g. RUN/results, and
 writes OUT_DIR/report.md, OUT_DIR/report.csv and OUT_DIR/index.html (open it in a browser from
 file://: the table, each training run's learning curves, every episode with its pictures).
+``--mean-over`` adds a column: each row's mean over those tasks (a benchmark's headline number).
 """
 
 from __future__ import annotations
@@ -20,9 +21,10 @@ def main() -> None:
     ap.add_argument("out_dir")
     ap.add_argument("folders", nargs="*")
     ap.add_argument("--split", default="test")
+    ap.add_argument("--mean-over", nargs="+", default=None, metavar="TASK")
     args = ap.parse_args()
     folders = args.folders or [args.out_dir]
-    path = write_report(folders, args.out_dir, args.split)
+    path = write_report(folders, args.out_dir, args.split, args.mean_over)
     index = write_browser(folders, args.out_dir, args.split)
     print(path.read_text())
     print(f"report: {path.resolve()}")

@@ -6,6 +6,11 @@ import pytest
 os.environ.setdefault("OMP_NUM_THREADS", "2")
 
 
+def pytest_configure(config):
+    config.addinivalue_line("markers", "faults: the fault suite (tests/test_faults.py, docs/reliability.md): "
+                                       "kills, corrupt files, second writers, bad input")
+
+
 @pytest.fixture(scope="session")
 def make_boxes_env():
     """Build a ``cliport6d-boxes`` env with explicit boxes; closed at session end."""

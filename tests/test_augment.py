@@ -67,10 +67,10 @@ def test_six_dof_orientation_is_rotated_with_the_map():
 
 
 def test_identity_when_no_transform_keeps_labels_inside():
-    rc = np.array([[0, 0], [159, 79]])  # opposite corners: only near-identity transforms keep both
+    rc = np.array([[0, 0], [159, 79]])  # opposite corners: no random turn or shift keeps both inside
     t = sample_se2(np.random.default_rng(0), rc, SPEC.shape, tries=5)
-    new = t.apply_rc(rc, SPEC.shape)
-    assert np.all((new >= 0) & (new < np.array(SPEC.shape)))
+    assert t.theta == 0.0 and tuple(t.shift) == (0.0, 0.0)
+    assert t.apply_rc(rc, SPEC.shape).tolist() == rc.tolist()
 
 
 def test_rotation_by_quarter_turn_moves_cells_as_expected():

@@ -68,8 +68,11 @@ def test_demos_train_eval_report(tiny_run, tmp_path):
     test = [r for r in results.values() if r["split"] == "test"]
     assert {r["agent"] for r in test} == {"model", "random", "oracle"}
     for r in results.values():
-        s = r["summary"]
-        assert 0 <= s["mean_score"] <= 100 and s["n_episodes"] == 1 and "config" in r
+        s, eps = r["summary"], r["episodes"]
+        assert s["n_episodes"] == len(eps) == 1 and "config" in r
+        assert s["mean_score"] == pytest.approx(sum(e["score"] for e in eps) / len(eps))
+        assert s["success_rate"] == sum(e["success"] for e in eps) / len(eps)
+        assert all(0 <= e["score"] <= 100 and (e["score"] == pytest.approx(100) or not e["success"]) for e in eps)
     oracle = next(r for r in test if r["agent"] == "oracle")
     assert oracle["summary"]["mean_score"] == pytest.approx(100) and oracle["privileged"]
     for name in results:  # every result has its episodes' wall-clock seconds beside it
@@ -221,6 +224,8 @@ def test_sixdof_demos_train_eval(tmp_path):
     assert set(results) == {"model", "oracle_labels"}
     assert results["oracle_labels"]["privileged"] and not results["model"]["privileged"]
     for r in results.values():
-        assert 0 <= r["summary"]["mean_score"] <= 100 and r["summary"]["n_episodes"] == 1
+        s, eps = r["summary"], r["episodes"]
+        assert s["n_episodes"] == len(eps) == 1 and s["mean_score"] == pytest.approx(eps[0]["score"])
+        assert s["success_rate"] == float(eps[0]["success"]) and 0 <= eps[0]["score"] <= 100
     viz = next((runs / "results" / "viz").iterdir()) / "episode000"
     assert (viz / "step00_pick_heatmap.png").is_file() and (viz / "step00_action.png").is_file()

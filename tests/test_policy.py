@@ -117,3 +117,27 @@ def test_oracle_labels_execute_exactly_what_a_label_perfect_model_does(mode_name
         for a, b in zip(got, want):
             assert np.allclose(a.position, b.position) and np.allclose(a.quat, b.quat)
             assert (a.gripper, a.approach, a.retreat) == (b.gripper, b.approach, b.retreat)
+
+
+def test_privileged_flags_take_the_count_and_grippers_from_the_oracle():
+    """VLMbench's protocol options: privileged_keypoint_count cuts the prediction to the oracle's
+    length, privileged_gripper copies the oracle's gripper states; both mark the policy privileged,
+    and without them the oracle is never read."""
+    mode = mode_config("sixdof_tiny")
+    spec = LabelSpec.from_config(mode)
+    h, w = spec.heightmap.shape
+    top = TopDown(np.zeros((h, w, 3), np.uint8), np.zeros((h, w), np.float32), np.ones((h, w), bool))
+    predicted = KeypointSequence(tuple(Keypoint.from_euler([-0.1 + 0.05 * k, 0.0, 0.1], [0.0, 0.0, 0.0], gripper=0.0)
+                                       for k in range(4)))
+    oracle = KeypointSequence(tuple(Keypoint.from_euler([-0.1, 0.0, 0.1], [0.0, 0.0, 0.0], gripper=g) for g in (1.0, 0.0)))
+    reads = []
+    env = SimpleNamespace(unwrapped=SimpleNamespace(oracle=lambda: reads.append(1) or oracle))
+    model = LabelModel(predicted, spec)
+    plain = ModelPolicy(model, spec, mode)
+    assert not plain.privileged and len(plain(top, "", env)) == 4 and not reads
+    count = ModelPolicy(model, spec, mode, privileged_keypoint_count=True)
+    got = count(top, "", env)
+    assert count.privileged and len(got) == 2 and [kp.gripper for kp in got] == [0.0, 0.0]
+    grip = ModelPolicy(model, spec, mode, privileged_gripper=True)
+    got = grip(top, "", env)
+    assert grip.privileged and len(got) == 4 and [kp.gripper for kp in got] == [1.0, 0.0, 0.0, 0.0]

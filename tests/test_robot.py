@@ -91,3 +91,41 @@ def test_half_turn_about_the_tool_axis_takes_the_way_within_limits(executor, tur
     assert np.abs(end[:6] - q[:6]).max() < 0.01 and abs(abs(end[6] - q[6]) - np.pi) < 0.02
     lo, hi = executor.planner.joint_limits[6]
     assert lo <= end[6] <= hi
+
+
+def test_an_unreachable_yaw_is_executed_turned_a_half_turn(executor):
+    """A top-down grasp whose yaw puts the wrist past its last joint's limit in every posture: with
+    ``turn_unreachable`` the same grasp turned a half turn about the tool axis (the fingers are
+    symmetric under it) is executed instead, and the TCP ends where it was asked to, on the same axis."""
+    executor.env.reset(seed=0)
+    qpos = executor._qpos()
+    position = np.array([-0.05, -0.15, 0.1])
+
+    def no_ik(kp):  # the planner's own IK, with many random restarts, finds nothing
+        goal = executor.planner.transform_goal_to_wrt_base(np.hstack([kp.tcp_pose().position, kp.tcp_pose().quat]))
+        return executor.planner.IK(goal, qpos, n_init_qpos=60)[0] != "Success"
+
+    candidates = [Keypoint.from_euler(position, (0.0, 0.0, yaw), approach=0.0) for yaw in np.deg2rad(np.arange(-180, 180, 5))]
+    unreachable = next((kp for kp in candidates if no_ik(kp)), None)
+    assert unreachable is not None, "no yaw at this point passes the wrist's limit: move the test's point"
+    action = KeypointSequence((unreachable,))
+    turned = executor._turned_if_unreachable(action)
+    assert turned is not action
+    a, b = unreachable.tcp_pose(), turned[0].tcp_pose()
+    assert np.allclose(a.position, b.position)
+    assert np.allclose(a.rotation[:, 2], b.rotation[:, 2]) and np.allclose(a.rotation[:, :2], -b.rotation[:, :2])
+
+    executor.turn_unreachable = False
+    try:
+        assert not executor.execute(action, return_home=False).ok
+        executor.env.reset(seed=0)
+        executor.turn_unreachable = True
+        assert executor.execute(action, return_home=False).ok
+    finally:
+        executor.turn_unreachable = False
+    reached = executor.tcp_pose()
+    assert np.linalg.norm(reached.position - a.position) < 0.005
+    assert abs(float(reached.rotation[:, 2] @ a.rotation[:, 2])) > 0.999
+    # a reachable action is executed as given
+    easy = KeypointSequence((Keypoint.from_euler(position, (0.0, 0.0, 0.3), approach=0.0),))
+    assert executor._turned_if_unreachable(easy) is easy

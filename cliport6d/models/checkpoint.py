@@ -5,11 +5,16 @@ on load they are rebuilt from the config (``openai`` / a local path / ``random``
 ``init_seed``) and compared with a fingerprint stored in the file, so a checkpoint can never run
 with different frozen weights than it was trained with. ``include_frozen=True`` stores them too.
 Files are written to a temporary name and renamed, so a crash never leaves a half-written file.
+A checkpoint holds only tensors and plain containers and loads with ``torch.load(weights_only=True)``,
+which refuses to run pickled code: a file that needs more (someone else's, or crafted) is refused
+unless the caller trusts it (``trust=True``; the scripts' ``trust_checkpoint=true``).
 """
 
 from __future__ import annotations
 
 import os
+import pickle
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -72,20 +77,41 @@ def _diff(a: Any, b: Any, where: str = "") -> list[str]:
     return [] if a == b else [f"{where}: checkpoint {a!r} vs expected {b!r}"]
 
 
+def _read(path: Path, map_location: str | torch.device, trust: bool) -> Any:
+    """``torch.load`` of ``path``: tensors and plain containers only unless ``trust``."""
+    if trust:
+        warnings.warn(f"trust_checkpoint: loading {path} with full unpickling, which runs any code the file holds; "
+                      "do this only for a file from a source you trust", stacklevel=3)
+        return torch.load(path, map_location=map_location, weights_only=False)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        if "weights_only" not in str(e) and "Weights only" not in str(e):
+            raise
+        raise CheckpointError(
+            f"checkpoint {path} holds objects other than tensors and plain containers, and loading them would run "
+            f"code stored in the file; it was not loaded. If you trust its source, pass trust_checkpoint=true. "
+            f"({str(e).splitlines()[0]})") from None
+
+
 def load_checkpoint(path: str | os.PathLike, model_cfg: Any = None, mode_cfg: Any = None,
-                    map_location: str | torch.device = "cpu") -> Checkpoint:
+                    map_location: str | torch.device = "cpu", trust: bool = False) -> Checkpoint:
     """Rebuild the model stored at ``path``.
 
     ``model_cfg`` / ``mode_cfg``, when given, must match what the checkpoint was trained with
     (e.g. an eval run's config); any difference raises :class:`CheckpointError` listing the keys.
+    ``trust``: unpickle whatever the file holds (runs code it carries; for files from a trusted source).
     """
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"checkpoint {path} does not exist")
     try:
-        payload = torch.load(path, map_location=map_location, weights_only=False)
+        payload = _read(path, map_location, trust)
+    except CheckpointError:
+        raise
     except Exception as e:
-        raise CheckpointError(f"checkpoint {path} is unreadable (corrupt or not a torch file): {e}") from e
+        raise CheckpointError(f"checkpoint {path} is unreadable (truncated, corrupt or not a torch file): {e}; "
+                              f"use another checkpoint of the run or train again") from e
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a cliport6d model checkpoint (format {FORMAT!r})")
     for given, stored, what in ((model_cfg, payload["model_cfg"], "model"), (mode_cfg, payload["mode_cfg"], "mode")):

@@ -12,7 +12,11 @@ the current posture when the screw walk fails or wanders. A keypoint may ask for
 screw motion or nothing: no detour while holding a handle or a cup), a lower ``speed`` or a ``hold``;
 a ``push`` keypoint moves its gripper away from the objects (before the descent or after the
 retreat) and expects a closed gripper to hold nothing; a push whose descent or sweep cannot be
-planned is tried once more turned by a half turn (``Executor.execute``).
+planned is tried once more turned by a half turn (``Executor.execute``). With ``turn_unreachable``
+(evaluation's default), an action with a pose that no posture reaches is executed turned by a half
+turn about each keypoint's own tool axis when every turned pose is reachable
+(``Executor._turned_if_unreachable``): the fingers are symmetric under that turn, so the grasp and
+whatever the hand carries afterwards move exactly as asked, and only the arm's posture differs.
 
 A move whose target no posture can reach fails before any planning (``Executor._unreachable``: beyond
 the arm's reach from the shoulder, or the TCP below the table top), with a reason that says so: a
@@ -33,7 +37,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cliport6d.actions import Keypoint, KeypointSequence
-from cliport6d.geometry import Pose, euler_to_quat
+from cliport6d.geometry import Pose, euler_to_quat, quat_multiply
 from cliport6d.sim.scene import HOME_QPOS
 
 # ManiSkill's pd_joint_pos gripper command: +1 fully open, -1 fully closed.
@@ -66,6 +70,9 @@ _SCREW_TRUST_TURN = np.deg2rad(30.0)
 # A screw motion whose end posture is farther than this (radians, any joint) from the nearest IK
 # solution has wandered (large turns walk the Jacobian into odd postures); RRT to that solution instead.
 _SCREW_DRIFT = 0.6
+# A half turn about z (wxyz). On the right of a keypoint's rotation it turns the TCP about its own
+# axis: the top-down flip between the two maps z to -z and so commutes with it.
+_HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 @dataclass
@@ -93,10 +100,14 @@ class Executor:
             fails; mplib's default of 1 s. The oracles' searches connect within 0.1 s when the
             process has a core to itself, but the limit is wall-clock time, and beside other jobs
             on a shared machine a search can take 20x longer: keep the margin there.
+        turn_unreachable: execute an action turned by a half turn about its tool axes when it has a
+            pose no posture reaches and the turned one has none (:meth:`_turned_if_unreachable`).
+            Off by default so that demonstrations are made exactly as before; evaluation turns it
+            on (``turn_unreachable`` in configs/eval.yaml).
     """
 
     def __init__(self, env, gripper_steps: int = 12, joint_speed: float = 0.9, ik_seeds: int = 20,
-                 plan_table: bool = True, rrt_time: float = _RRT_TIME):
+                 plan_table: bool = True, rrt_time: float = _RRT_TIME, turn_unreachable: bool = False):
         import mplib
 
         self.env = env
@@ -105,6 +116,7 @@ class Executor:
         self.ik_seeds = ik_seeds
         self.rrt_time = float(rrt_time)
         self.plan_table = plan_table
+        self.turn_unreachable = turn_unreachable
         agent = self.base.agent
         robot = agent.robot
         self.planner = mplib.Planner(
@@ -210,6 +222,48 @@ class Executor:
         if dist > PANDA_REACH:
             return f"unreachable: TCP target {dist:.2f} m from the shoulder, beyond the arm's {PANDA_REACH:.2f} m reach"
         return None
+
+    def _has_ik(self, pose: Pose, qpos: np.ndarray) -> bool:
+        """Whether a posture within the joint limits, free of self- and table collisions, puts the
+        TCP at the world ``pose``, searched from ``qpos`` and the canonical postures only: no random
+        restarts, which would draw from the planner's random stream and so change later moves."""
+        if self._unreachable(pose) is not None:
+            return False
+        planner = self.planner
+        goal = planner.transform_goal_to_wrt_base(np.hstack([pose.position, pose.quat]))
+        link = planner.link_name_2_idx[planner.move_group]
+        joints = planner.move_group_joint_indices
+        for seed in (qpos[: self.n_arm], *_IK_CANONICAL_SEEDS):
+            start = qpos.copy()
+            start[: self.n_arm] = seed
+            q = np.asarray(planner.pinocchio_model.compute_IK_CLIK(link, goal, start, [])[0])
+            if not planner.wrap_joint_limit(q):
+                continue
+            planner.planning_world.set_qpos_all(q[joints])
+            if planner.planning_world.collide_full():
+                continue
+            planner.pinocchio_model.compute_forward_kinematics(q)
+            got = planner.pinocchio_model.get_link_pose(link)
+            if planner.distance_6D(goal[:3], goal[3:], got[:3], got[3:]) < 1e-3:
+                return True
+        return False
+
+    def _turned_if_unreachable(self, action: KeypointSequence) -> KeypointSequence:
+        """``action``, or ``action`` with every keypoint turned a half turn about its own tool axis
+        when some pose of ``action`` (a keypoint, the point above it it approaches from, the point
+        it retreats to) has no posture (:meth:`_has_ik`) and every turned pose has one. A learned
+        policy's yaw bin can put the wrist past its last joint's limit where the same grasp turned
+        a half turn is mid-range; the two fingers are symmetric under the turn, and turning every
+        later keypoint too keeps whatever the hand holds on the path it was given."""
+        qpos = self._qpos()
+
+        def reachable(a: KeypointSequence) -> bool:
+            return all(self._has_ik(p, qpos) for kp in a for p in _poses_of(kp))
+
+        if reachable(action):
+            return action
+        turned = KeypointSequence(tuple(kp.with_(quat=quat_multiply(kp.quat, _HALF_TURN_Z)) for kp in action))
+        return turned if reachable(turned) else action
 
     def _ik_nearest(self, goal: np.ndarray, qpos: np.ndarray) -> np.ndarray | str:
         """The IK solution for the world TCP ``goal`` nearest the current joints, or the IK status.
@@ -366,6 +420,8 @@ class Executor:
         straight back above the start, so the turn is the last joint's alone, away from the objects.
         """
         self.steps = 0
+        if self.turn_unreachable:
+            action = self._turned_if_unreachable(action)
         result = self._run(action)
         if not result.ok and all(kp.push for kp in action) and result.reason.split(":")[0] in ("descend", "move"):
             start = action[0].tcp_pose()
@@ -418,3 +474,10 @@ class Executor:
         if kp.push and not grip_above and closing != self.grip_closed:
             self.set_gripper(closing)
         return None
+
+
+def _poses_of(kp: Keypoint) -> list[Pose]:
+    """The TCP poses a keypoint visits: above it (approach), at it, above it again (retreat)."""
+    target = kp.tcp_pose()
+    lifts = [h for h in (kp.approach, kp.retreat) if h > 0]
+    return [target, *(Pose(target.position + [0.0, 0.0, h], target.quat) for h in lifts)]
