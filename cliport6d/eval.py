@@ -26,8 +26,10 @@ from cliport6d.data.labels import LabelSpec
 from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
 from cliport6d.journal import EpisodeJournal, holds_episodes, journal_file, journal_key
 from cliport6d.models import CheckpointError, load_checkpoint
+from cliport6d.overrides import check_types
 from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
 from cliport6d.rollout import run_episode
+from cliport6d.sim.cameras import CONFIG_DIR
 from cliport6d.sim.robot import Executor
 from cliport6d.task import episode_seed, expand_tasks, make_task
 from cliport6d.train import checkpoint_dir
@@ -95,6 +97,7 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     """Run ``cfg`` (configs/eval.yaml); returns the result JSON paths."""
     import torch
 
+    check_types(cfg, CONFIG_DIR / "eval.yaml")
     cpu.configure(cfg.threads or None)
     tasks = expand_tasks(cfg.task)
     run = Path(cfg.run_dir)

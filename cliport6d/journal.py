@@ -10,6 +10,7 @@ episodes instead of running them again; a journal with another key is set aside 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -111,6 +112,8 @@ class EpisodeJournal:
             self._file.close()
             self._file = None
         self.path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # the folder goes too once no other journal is in it
+            self.path.parent.rmdir()
 
 
 def _json_or_none(line: str) -> Any:

@@ -30,7 +30,9 @@ from cliport6d.data.labels import LabelSpec
 from cliport6d.io import write_text_atomic
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
 from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
+from cliport6d.overrides import check_types
 from cliport6d.runlock import run_lock
+from cliport6d.sim.cameras import CONFIG_DIR
 from cliport6d.task import expand_tasks
 
 
@@ -189,6 +191,7 @@ class NonFiniteLossError(FloatingPointError):
 def train(cfg: DictConfig) -> Path:
     """Train per ``cfg`` (configs/train.yaml); returns the run folder. Rank 0 holds the run
     folder's lock (:func:`cliport6d.runlock.run_lock`) throughout: one training per folder."""
+    check_types(cfg, CONFIG_DIR / "train.yaml")
     cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
     rank, world = _dist()
     with run_lock(cfg.run_dir) if rank == 0 else contextlib.nullcontext():
@@ -276,7 +279,8 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
         total, parts = net(batch)
         if not bool(torch.isfinite(total)):  # before backward: the optimiser steps inside it
             raise NonFiniteLossError(
-                f"step {step + 1}: the loss is {float(total)} (" + ", ".join(f"{k} {float(v):.4g}" for k, v in parts.items())
+                f"step {step + 1}: the loss is {float(total.detach())} ("
+                + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
                 + f"); stopped before updating the weights. The last good checkpoint is kept "
                 f"({ckdir / 'last.pt'} if it exists); lower optim.lr, set optim.grad_clip, or check the demos of this batch")
         optimizer_step(total, opt, params, cfg.optim.grad_clip)

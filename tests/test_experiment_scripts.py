@@ -28,7 +28,8 @@ def test_sixdof_table_makes_the_table_and_resumes(tmp_path):
     header = next(line for line in md.splitlines() if line.startswith("| agent |"))
     assert "open-drawer (1 demos)" in header and "pick-cube-color-seen-colors (1 demos)" in header
     assert "mean over 8 tasks" in header
-    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    table = md.split("\n\n")[2].splitlines()  # the results table: title, legend, then it
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in table[2:]}
     assert {"tiny", "random", "oracle (privileged)"} <= set(rows)
     assert rows["oracle (privileged)"].rstrip(" |").endswith("1 of 8 tasks")  # open-drawer is not a category's task
     assert (out / "index.html").is_file()

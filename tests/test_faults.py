@@ -43,7 +43,7 @@ def test_killed_evaluation_resumes_to_the_same_result(tmp_path):
     run_dir = tmp_path / "run"
     subprocess.run(_eval_cmd(run_dir), check=True, capture_output=True, cwd=ROOT, timeout=600)
     whole = _result(run_dir).read_bytes()
-    assert not journal_file(_result(run_dir)).exists()  # removed once the result is written
+    assert not journal_file(_result(run_dir)).parent.exists()  # removed once the result is written
     _result(run_dir).unlink()
 
     p = subprocess.Popen(_eval_cmd(run_dir), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -202,7 +202,7 @@ def test_disk_full_while_writing_a_checkpoint_keeps_the_old_one(tmp_path, data_d
     import cliport6d.models.checkpoint as checkpoint_module
 
     run = tmp_path / "r"
-    train(cfg(data_dir, run, 2))
+    train(cfg(data_dir, run, 4, stop_at=2))
     before = (run / "checkpoints" / "last.pt").read_bytes()
     save = torch.save
 
@@ -316,3 +316,78 @@ def test_best_checkpoint_ignores_decoys_and_breaks_ties_by_the_later_step(tmp_pa
     assert best_checkpoint(tmp_path, [TASK], "score").name == "step0000006.pt"
     with pytest.raises(CheckpointError, match="no val results"):
         best_checkpoint(tmp_path, ["other-task", TASK + "-x"], "score")
+
+
+# ------------------------------------------------------------------------------------------------
+# Bad overrides
+# ------------------------------------------------------------------------------------------------
+def _script(name: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, str(ROOT / "scripts" / name), *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+
+@pytest.mark.parametrize("script, override, words", [
+    ("train.py", "nosuchkey=1", "Key 'nosuchkey' is not in struct"),  # Hydra's own check
+    ("train.py", "steps=abc", "steps='abc': expected an integer"),
+    ("train.py", "augment=maybe", "augment='maybe': expected a boolean"),
+    ("eval.py", "n_episodes=1.5", "n_episodes=1.5: expected an integer"),
+    ("train.py", "task=no-such-task", "unknown task"),
+])
+def test_a_bad_override_stops_naming_the_key(tmp_path, script, override, words):
+    data = [f"data_dir={tmp_path}"] if script == "train.py" else []
+    p = _script(script, f"run_dir={tmp_path / 'r'}", *data, override)
+    assert p.returncode != 0 and words in p.stderr, p.stderr[-2000:]
+    assert not (tmp_path / "r" / "checkpoints").exists() and not (tmp_path / "r" / "results").exists()
+
+
+# ------------------------------------------------------------------------------------------------
+# kill -9 of demos and training
+# ------------------------------------------------------------------------------------------------
+def _kill_when(cmd: list[str], ready, what: str) -> None:
+    """Start ``cmd``, SIGKILL it once ``ready()`` holds; fail if it finished first."""
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 600
+    while time.time() < deadline and p.poll() is None and not ready():
+        time.sleep(0.05)
+    assert p.poll() is None, f"{what} finished before it could be killed"
+    os.kill(p.pid, signal.SIGKILL)
+    p.wait()
+
+
+@pytest.mark.slow
+def test_killed_demo_generation_resumes_to_the_same_episodes(tmp_path):
+    def demos(data: Path) -> list[str]:
+        return [PY, str(ROOT / "scripts" / "demos.py"), f"task={TASK}", "split=train", "n=4", f"data_dir={data}", *TINY]
+
+    subprocess.run(demos(tmp_path / "whole"), check=True, capture_output=True, cwd=ROOT, timeout=600)
+    folder = tmp_path / "killed" / f"{TASK}-train"
+    _kill_when(demos(tmp_path / "killed"), lambda: len(list(folder.glob("*.h5"))) >= 2, "demos.py")
+    assert 2 <= len(list(folder.glob("*.h5"))) < 4
+    subprocess.run(demos(tmp_path / "killed"), check=True, capture_output=True, cwd=ROOT, timeout=600)
+    import numpy as np
+
+    whole = sorted((tmp_path / "whole" / f"{TASK}-train").glob("*.h5"))
+    assert [p.name for p in sorted(folder.glob("*.h5"))] == [p.name for p in whole]
+    assert not list(folder.glob(".*"))  # no temporary file of the killed write left
+    for a in whole:
+        x, y = _arrays(a), _arrays(folder / a.name)
+        assert x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x)
+
+
+@pytest.mark.slow
+def test_killed_training_resumes_to_the_same_weights(tmp_path, data_dir):  # noqa: F811
+    def training(run: Path, *extra: str) -> list[str]:
+        return [PY, str(ROOT / "scripts" / "train.py"), f"task={TASK}", "model=tiny", "mode=planar_tiny", "n_demos=2",
+                "steps=40", "save_every=2", "val_every=0", "log_every=1", "threads=1", f"data_dir={data_dir}",
+                f"run_dir={run}", *extra]
+
+    subprocess.run(training(tmp_path / "whole"), check=True, capture_output=True, cwd=ROOT, timeout=600)
+    run = tmp_path / "killed"
+    _kill_when(training(run), lambda: (run / "checkpoints" / "step0000004.pt").is_file(), "train.py")
+    assert (run / LOCK_NAME).is_file()  # a kill -9 leaves its lock behind
+    p = subprocess.run(training(run, "resume=true"), check=True, capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert "stale lock" in p.stdout and not (run / LOCK_NAME).exists()
+    a, ea = weights(tmp_path / "whole")
+    b, eb = weights(run)
+    assert ea["step"] == eb["step"] == 40 and all(torch.equal(a[k], b[k]) for k in a)
+    steps = [json.loads(line)["step"] for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == list(range(1, 41))
