@@ -105,3 +105,40 @@ def test_rotation_stays_within_the_modes_limit():
     modes = Path(__file__).resolve().parents[1] / "configs" / "mode"
     assert OmegaConf.load(modes / "sixdof.yaml").augment_rotation_deg == 15
     assert OmegaConf.load(modes / "planar.yaml").augment_rotation_deg == 180
+
+
+def test_batches_keep_every_keypoint_on_its_pixels_under_augmentation():
+    """Through DemoDataset.batches with augmentation on, 6-DoF samples of several keypoints: each
+    keypoint's label cell still holds the marker drawn at its cell before the transform, in the
+    same batch row (maps and labels of one sample are turned and shifted together)."""
+    from cliport6d.data.dataset import DemoDataset
+
+    spec = LabelSpec(SPEC, n_rotations=36, roll_pitch_bins=36, max_keypoints=4, sixdof=True)
+    rng = np.random.default_rng(0)
+    h, w = SPEC.shape
+    samples = []
+    for i in range(6):
+        n = 2 + i % 3
+        rc = np.stack([rng.integers(40, h - 40, n), rng.integers(25, w - 25, n)], -1)
+        color = np.zeros((h, w, 3), np.uint8)
+        for k, (r, c) in enumerate(rc):
+            color[r - 3:r + 4, c - 3:c + 4] = (40 * k + 60, 10 * i + 20, 200)
+        samples.append({"task": "t", "episode": f"{i}.h5", "t": 0, "color": color, "height": np.zeros((h, w), np.float32),
+                        "valid": np.ones((h, w), bool), "instruction": f"sample {i}", "rc": rc,
+                        "yaw": rng.uniform(-np.pi, np.pi, n).astype(np.float32), "z": np.full(n, 0.05, np.float32),
+                        "roll": np.zeros(n, np.float32), "pitch": np.zeros(n, np.float32), "gripper": np.ones(n, np.float32),
+                        "position": SPEC.pixel_to_world(rc, height=0.05).astype(np.float32)})
+    data = DemoDataset.__new__(DemoDataset)
+    data.spec, data.samples, data.episodes = spec, samples, {}
+    moved = 0
+    for batch in [next(data.batches(3, np.random.default_rng(s), augment=True, max_rotation=np.pi / 4)) for s in range(4)]:
+        for b in range(3):
+            i = int(batch["instruction"][b].split()[1])
+            n = int(batch["n_keypoints"][b])
+            assert n == len(samples[i]["rc"])
+            for k in range(n):
+                r, c = (int(v) for v in batch["kp_rc"][b, k])
+                assert tuple(int(v) for v in batch["color"][b, r, c]) == (40 * k + 60, 10 * i + 20, 200), \
+                    f"batch row {b} (sample {i}), keypoint {k}: the label left its marker"
+            moved += not np.array_equal(np.asarray(batch["kp_rc"][b, :n]), samples[i]["rc"])
+    assert moved  # the samples were turned and shifted
