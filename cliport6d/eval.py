@@ -24,7 +24,7 @@ from tqdm import tqdm
 from cliport6d import cpu
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
-from cliport6d.journal import EpisodeJournal, holds_episodes, journal_file, journal_key
+from cliport6d.journal import EpisodeJournal, file_sha256, holds_episodes, journal_file, journal_key
 from cliport6d.models import CheckpointError, load_checkpoint
 from cliport6d.overrides import check_types
 from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
@@ -115,13 +115,14 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     camera = OmegaConf.to_container(cfg.camera, resolve=True)
     for ckpt_path, ck in agents:
         spec = LabelSpec.from_config(mode)
+        sha256 = file_sha256(ckpt_path) if ckpt_path is not None else None  # once, not per task
         for task in tasks:
             ck_name = ckpt_path.name if ckpt_path is not None else "-"
             n_demos = ck.extra.get("n_demos") if ck is not None else None
             result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
             seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
             config = OmegaConf.to_container(cfg, resolve=True)
-            key = journal_key(result_file, config, ckpt_path)
+            key = journal_key(result_file, config, sha256)
             if cfg.skip_done and holds_episodes(result_file, key, seeds):
                 print(f"{result_file}: already evaluated with this checkpoint and config (skip_done=true): kept")
                 written.append(result_file)

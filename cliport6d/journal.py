@@ -40,10 +40,15 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def journal_key(result_file: Path, config: dict[str, Any], checkpoint: Path | None) -> dict[str, Any]:
-    """What the journaled episodes of ``result_file`` depend on."""
-    return {"result": result_file.name, "checkpoint_sha256": file_sha256(checkpoint) if checkpoint else None,
-            "config": {k: v for k, v in config.items() if k not in NOT_IN_KEY}}
+def _outcome_config(config: dict[str, Any]) -> dict[str, Any]:
+    """``config`` without :data:`NOT_IN_KEY`, as it reads back from JSON (lists, not tuples)."""
+    return json.loads(json.dumps({k: v for k, v in config.items() if k not in NOT_IN_KEY}))
+
+
+def journal_key(result_file: Path, config: dict[str, Any], checkpoint_sha256: str | None) -> dict[str, Any]:
+    """What the journaled episodes of ``result_file`` depend on (``checkpoint_sha256``:
+    :func:`file_sha256` of the checkpoint evaluated, None for the baselines)."""
+    return {"result": result_file.name, "checkpoint_sha256": checkpoint_sha256, "config": _outcome_config(config)}
 
 
 def holds_episodes(result_file: Path, key: dict[str, Any], seeds: list[int]) -> bool:
@@ -56,7 +61,7 @@ def holds_episodes(result_file: Path, key: dict[str, Any], seeds: list[int]) -> 
     except json.JSONDecodeError:
         return False
     return (r.get("checkpoint_sha256") == key["checkpoint_sha256"]
-            and journal_key(result_file, r.get("config", {}), None)["config"] == json.loads(json.dumps(key["config"]))
+            and _outcome_config(r.get("config", {})) == key["config"]
             and [e["seed"] for e in r.get("episodes", [])] == list(seeds))
 
 
@@ -65,8 +70,7 @@ class EpisodeJournal:
     read back from an earlier, interrupted run with the same key; :meth:`append` records one more."""
 
     def __init__(self, path: Path, key: dict[str, Any]):
-        self.path = path
-        self.key = json.loads(json.dumps(key))  # as it reads back from the file
+        self.path, self.key = path, key
         self.done: dict[int, dict[str, Any]] = {}
         self._file = None
         if path.is_file():

@@ -11,9 +11,10 @@ from pathlib import Path
 
 import pytest
 import torch
+from test_end_to_end import run
 from test_train import cfg, data_dir, weights  # noqa: F401  (data_dir: the tiny demos fixture)
 
-from cliport6d.journal import EpisodeJournal, holds_episodes, journal_file, journal_key
+from cliport6d.journal import EpisodeJournal, file_sha256, holds_episodes, journal_file, journal_key
 from cliport6d.models import CheckpointError, load_checkpoint
 from cliport6d.models.checkpoint import FORMAT
 from cliport6d.runlock import LOCK_NAME, RunLockedError, run_lock
@@ -105,13 +106,13 @@ def test_a_retrained_checkpoint_is_not_taken_for_the_old_one(tmp_path):
     ck = tmp_path / "step0000010.pt"
     ck.write_bytes(b"weights one")
     result = tmp_path / "r.json"
-    key = journal_key(result, {"task": TASK}, ck)
+    key = journal_key(result, {"task": TASK}, file_sha256(ck))
     result.write_text(json.dumps({"checkpoint_sha256": key["checkpoint_sha256"], "config": {"task": TASK, "threads": 4},
                                   "episodes": [_episode(1), _episode(2)]}))
     assert holds_episodes(result, key, [1, 2])
     assert not holds_episodes(result, key, [1, 2, 3])  # more episodes asked for
     ck.write_bytes(b"weights two")
-    assert not holds_episodes(result, journal_key(result, {"task": TASK}, ck), [1, 2])
+    assert not holds_episodes(result, journal_key(result, {"task": TASK}, file_sha256(ck)), [1, 2])
 
 
 class _OpensAFile:
@@ -321,10 +322,6 @@ def test_best_checkpoint_ignores_decoys_and_breaks_ties_by_the_later_step(tmp_pa
 # ------------------------------------------------------------------------------------------------
 # Bad overrides
 # ------------------------------------------------------------------------------------------------
-def _script(name: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([PY, str(ROOT / "scripts" / name), *args], cwd=ROOT, capture_output=True, text=True, timeout=300)
-
-
 @pytest.mark.parametrize("script, override, words", [
     ("train.py", "nosuchkey=1", "Key 'nosuchkey' is not in struct"),  # Hydra's own check
     ("train.py", "steps=abc", "steps='abc': expected an integer"),
@@ -334,7 +331,7 @@ def _script(name: str, *args: str) -> subprocess.CompletedProcess:
 ])
 def test_a_bad_override_stops_naming_the_key(tmp_path, script, override, words):
     data = [f"data_dir={tmp_path}"] if script == "train.py" else []
-    p = _script(script, f"run_dir={tmp_path / 'r'}", *data, override)
+    p = run(script, f"run_dir={tmp_path / 'r'}", *data, override, check=False)
     assert p.returncode != 0 and words in p.stderr, p.stderr[-2000:]
     assert not (tmp_path / "r" / "checkpoints").exists() and not (tmp_path / "r" / "results").exists()
 
