@@ -143,3 +143,24 @@ def test_a_models_pick_and_place_lifts_the_rope_as_the_oracle_does(envs):
     assert [kp.approach for kp in action] == [kp.approach for kp in oracle] == [0.02, 0.02]
     assert action[1].position[2] == pytest.approx(oracle[1].position[2])
     assert PlanarPrimitive().keypoints(np.array([[100, 60], [150, 90]]), np.zeros(2), height, spec)[0].approach == spec.approach
+
+
+def test_the_oracle_tries_elsewhere_after_a_grasp_that_left_the_rope_as_it_lay(envs):
+    """An empty grasp leaves the state as it was; the oracle must not ask for the same grasp again."""
+    env = envs(TASK)
+    env.reset(seed=1)
+    u = env.unwrapped
+    first = u.oracle()
+    assert [kp.position.tolist() for kp in u.oracle()] == [kp.position.tolist() for kp in first]  # no step: same answer
+    aimed = int(np.argmin(np.linalg.norm(u.rope.positions()[:, :2] - first[0].position[:2], axis=1)))
+    hold = np.hstack([u.agent.robot.get_qpos()[0, :7].numpy(), 1.0])
+    env.step(hold)  # a step in which the rope did not move: the grasp came up empty
+    second = u.oracle()
+    assert u.missed[aimed] == 1 and u.missed.sum() == 1
+    assert not np.allclose(second[0].position, first[0].position, atol=1e-3)
+    for _ in range(3):  # each empty step counts one more miss
+        env.step(hold)
+        u.oracle()
+    assert u.missed.sum() == 4
+    env.reset(seed=1)
+    assert u.missed.sum() == 0 and np.allclose(u.oracle()[0].position, first[0].position)
