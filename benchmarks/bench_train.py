@@ -43,9 +43,10 @@ ROOT = Path(__file__).resolve().parents[1]
 CODE = ROOT  # the checkout whose cliport6d and configs are measured (--code)
 DEFAULT_TASKS = {"planar_cpu": "put-blocks-in-bowls-seen-colors", "sixdof_cpu": "pour-water-color-seen-colors"}
 N_DEMOS = 10  # episodes per task read with --data_dir
-# The CPU models' defaults train in bf16 with rotated query features (configs/model/
-# transporter_lang_cpu.yaml); the "exact" rows are the fp32 model with every rotated crop through the
-# query network (the defaults before 2026-12-17; the 6-DoF model rotates features in both).
+# The CPU models' defaults train with rotated query features, in bf16 where the CPU has native bf16
+# (precision: auto; configs/model/transporter_lang_cpu.yaml); the "exact" rows are the fp32 model
+# with every rotated crop through the query network (the defaults before 2026-12-17; the 6-DoF model
+# rotates features in both); the "bf16" rows force bf16 whatever the CPU.
 EXACT = {"precision": "fp32", "transport__query_rotation": "input"}
 # (label, model config, batch size, overrides of the model config, modes it runs in: None = all)
 DEFAULT_VARIANTS = [
@@ -53,9 +54,11 @@ DEFAULT_VARIANTS = [
     ("cliport_cpu B=8", "cliport_cpu", 8, {}, None),
     ("transporter_lang_cpu B=8", "transporter_lang_cpu", 8, {}, None),
     ("transporter_lang_cpu B=8 exact", "transporter_lang_cpu", 8, EXACT, ("planar_cpu",)),
+    ("transporter_lang_cpu B=8 bf16", "transporter_lang_cpu", 8, {"precision": "bf16"}, ("planar_cpu",)),
     ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}, ("planar_cpu",)),
     ("transporter_lang_cpu_sixdof B=8", "transporter_lang_cpu_sixdof", 8, {}, ("sixdof_cpu",)),
     ("transporter_lang_cpu_sixdof B=8 fp32", "transporter_lang_cpu_sixdof", 8, {"precision": "fp32"}, ("sixdof_cpu",)),
+    ("transporter_lang_cpu_sixdof B=8 bf16", "transporter_lang_cpu_sixdof", 8, {"precision": "bf16"}, ("sixdof_cpu",)),
 ]
 
 
@@ -95,16 +98,18 @@ def demo_samples(data_dir: str, task: str, spec) -> list[dict]:
 
 
 def make_step(model_name: str, mode_name: str, batch: int, overrides: dict,
-              data: tuple[str, str] | None = None) -> tuple[Callable[[], tuple[float, float]], float]:
+              data: tuple[str, str] | None = None) -> tuple[Callable[[], tuple[float, float]], float, str]:
     """One variant set up as the trainer sets it up: returns ``step() -> (data seconds, step
-    seconds)``, one whole training step per call, and the trainable parameters in millions.
-    ``data`` (data_dir, task) reads demos instead of making synthetic samples."""
+    seconds)``, one whole training step per call, the trainable parameters in millions and the
+    precision it runs in here (``auto`` resolved). ``data`` (data_dir, task) reads demos instead of
+    making synthetic samples."""
     from bench_model import with_changes
 
     from cliport6d.data.augment import augment_sample
     from cliport6d.data.dataset import collate
     from cliport6d.data.labels import LabelSpec
     from cliport6d.models import build_model
+    from cliport6d.models.config import uses_bf16
     from cliport6d.train import make_optimizer, optimizer_step
 
     model_cfg, mode_cfg, cfg = load(model_name, mode_name)
@@ -125,13 +130,14 @@ def make_step(model_name: str, mode_name: str, batch: int, overrides: dict,
         optimizer_step(total, opt)
         return t1 - t0, time.perf_counter() - t0
 
-    return step, sum(p.numel() for p in model.trainable_parameters()) / 1e6
+    precision = "bf16" if uses_bf16(model_cfg["precision"], "cpu") else "fp32"
+    return step, sum(p.numel() for p in model.trainable_parameters()) / 1e6, precision
 
 
 def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, steps: int,
                 data: tuple[str, str] | None = None) -> dict:
     """Time ``steps`` training steps of one variant after two warm-up steps."""
-    step, n_train = make_step(model_name, mode_name, batch, overrides, data)
+    step, n_train, precision = make_step(model_name, mode_name, batch, overrides, data)
     times, data_times = [], []
     for i in range(steps + 2):
         data_s, step_s = step()
@@ -141,7 +147,7 @@ def run_variant(model_name: str, mode_name: str, batch: int, overrides: dict, st
     step_s = statistics.median(times)
     return {"model": model_name, "mode": mode_name, "batch": batch, "overrides": overrides, "step_s": step_s,
             "data_s": statistics.median(data_times), "samples_per_s": batch / step_s, "trainable_M": n_train,
-            "steps_timed": len(times), "task": None if data is None else data[1]}
+            "steps_timed": len(times), "task": None if data is None else data[1], "precision": precision}
 
 
 def measure(args: argparse.Namespace) -> list[dict]:
@@ -169,6 +175,15 @@ def measure(args: argparse.Namespace) -> list[dict]:
             rows.append(r)
             print(f"{mode} {label}: {r['samples_per_s']:.2f} samples/s ({r['step_s']:.2f} s/step)", flush=True)
     return rows
+
+
+def cpu_features() -> str:
+    """The instruction set torch dispatches to, and whether ``precision: auto`` means bf16 here."""
+    import torch
+
+    from cliport6d.models.config import native_bf16
+
+    return f"{torch.backends.cpu.get_cpu_capability()}, native bf16: {'yes' if native_bf16('cpu') else 'no'}"
 
 
 def selected(args: argparse.Namespace) -> list[tuple]:
@@ -250,7 +265,7 @@ def main() -> None:
     share_summary = share.summary()
     head = (f"Training throughput, {args.threads} threads, {args.allocator} allocator, median of {args.steps} steps, "
             f"{'demos of ' + args.data_dir if args.data_dir else 'synthetic samples'} "
-            f"({platform.processor() or platform.machine()})")
+            f"({platform.processor() or platform.machine()}, {cpu_features()})")
     if ref:
         lines = [head + f"; revision {ref['ref_sha']} and this checkout alternated {args.rounds} times", "",
                  f"| mode | task | variant | s / step, {ref['ref_sha']} | s / step, this checkout | speed-up | "
@@ -264,10 +279,10 @@ def main() -> None:
                          f"{old_rate} | {r['batch'] / r['here_median_s']:.2f} |")
     else:
         lines = [head, "",
-                 "| mode | variant | trainable M | s / step | data s / step | samples / s | vs first row of its mode |",
-                 "|---|---|---|---|---|---|---|"]
+                 "| mode | variant | runs in | trainable M | s / step | data s / step | samples / s | vs first row of its mode |",
+                 "|---|---|---|---|---|---|---|---|"]
         for r in rows:
-            lines.append(f"| {r['mode']} | {r['label']} | {r['trainable_M']:.1f} | {r['step_s']:.3f} | {r['data_s']:.3f} | "
+            lines.append(f"| {r['mode']} | {r['label']} | {r['precision']} | {r['trainable_M']:.1f} | {r['step_s']:.3f} | {r['data_s']:.3f} | "
                          f"{r['samples_per_s']:.2f} | {r['vs_first']:.1f}x |")
     lines += ["", f"CPU share during the run: {share_summary}"]
     print("\n".join(lines))

@@ -75,7 +75,7 @@ def main() -> None:
 
     overrides = {k: yaml.safe_load(v) for k, v in (kv.split("=", 1) for kv in args.set)}  # typed as in YAML
     data = (str(Path(args.data_dir).resolve()), args.task or DEFAULT_TASKS[args.mode]) if args.data_dir else None
-    step, _ = make_step(args.model, args.mode, args.batch, overrides, data)
+    step, _, _ = make_step(args.model, args.mode, args.batch, overrides, data)
     for _ in range(2):
         step()
     plain = statistics.median(step()[1] for _ in range(args.steps))

@@ -29,6 +29,7 @@ from cliport6d.data.dataset import DatasetError, DemoDataset
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import write_text_atomic
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
+from cliport6d.models.encoders import check_weights
 from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
 from cliport6d.overrides import check_types
 from cliport6d.runlock import run_lock
@@ -192,6 +193,7 @@ def train(cfg: DictConfig) -> Path:
     """Train per ``cfg`` (configs/train.yaml); returns the run folder. Rank 0 holds the run
     folder's lock (:func:`cliport6d.runlock.run_lock`) throughout: one training per folder."""
     check_types(cfg, CONFIG_DIR / "train.yaml")
+    check_weights(cfg.model)  # a missing pretrained encoder stops here, before demos are read
     cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
     rank, world = _dist()
     with run_lock(cfg.run_dir) if rank == 0 else contextlib.nullcontext():

@@ -1,6 +1,6 @@
 # python scripts/demos.py task=NAME split=train n=100 data_dir=DIR [workers=2] [save_views=true] [mode=sixdof]
 defaults:
-  - mode: planar
+  - mode: planar_cpu
   - camera: five
   - _self_
   - override hydra/job_logging: cliport6d   # log_level below

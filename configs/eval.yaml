@@ -1,6 +1,6 @@
 # python scripts/eval.py task=NAME split=val|test checkpoint=PATH|best|all|last n_episodes=100 run_dir=RUN [agent=random|oracle]
 defaults:
-  - mode: planar      # used by agent=random / oracle; a model uses the mode it was trained with
+  - mode: planar_cpu  # used by agent=random / oracle (train.yaml's default); a model uses the mode it was trained with
   - camera: five      # use the rig the demonstrations were made with
   - _self_
   - override hydra/job_logging: cliport6d   # log_level below

@@ -1,7 +1,10 @@
-# python scripts/train.py task=NAME|[a,b]|GROUP model=cliport mode=planar n_demos=10 steps=1000 data_dir=DIR run_dir=RUN
+# python scripts/train.py task=NAME|[a,b]|GROUP [model=cliport mode=planar] n_demos=10 steps=1000 data_dir=DIR run_dir=RUN
+# The defaults train without downloaded weights or a GPU: the CPU model with the offline MiniLM
+# sentence encoder on the CPU-sized planar grid. CLIPort's two-stream model: model=cliport
+# mode=planar (CLIP RN50 weights: model.semantic.weights / model.language.weights).
 defaults:
-  - mode: planar
-  - model: cliport
+  - mode: planar_cpu
+  - model: transporter_lang_cpu
   - _self_
   - recipe: cliport    # batch size and learning-rate schedule: cliport | cpu (configs/recipe/)
   - override hydra/job_logging: cliport6d   # log_level below

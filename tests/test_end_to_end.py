@@ -118,6 +118,28 @@ def test_log_level_option_sets_the_root_logger():
         assert OmegaConf.to_container(c.hydra.job_logging.root, resolve=True)["level"] == "INFO"
 
 
+def test_the_defaults_train_offline_and_clip_without_weights_stops_first(tmp_path):
+    """No model or mode override: the CPU model and grid, shared by demos and the baselines; CLIPort's
+    model with no CLIP weights here stops before any data is read, naming the key and the way out."""
+    import os
+
+    from hydra import compose, initialize_config_dir
+
+    from cliport6d.sim.cameras import CONFIG_DIR
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        train = compose("train")
+        assert (train.model.name, train.mode.name) == ("transporter_lang_cpu", "planar_cpu")
+        assert compose("demos").mode.name == compose("eval").mode.name == "planar_cpu"
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "HF_HOME": str(tmp_path / "hf"), "XDG_CACHE_HOME": str(tmp_path / "cache")}
+    p = subprocess.run([PY, str(ROOT / "scripts" / "train.py"), f"task={TASK}", "model=cliport", "mode=planar",
+                        f"data_dir={tmp_path / 'no_demos'}", f"run_dir={tmp_path / 'r'}"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+    assert p.returncode != 0
+    assert "model.semantic.weights" in p.stderr and "transporter_lang_cpu" in p.stderr, p.stderr[-2000:]
+    assert "scripts/demos.py" not in p.stderr and not (tmp_path / "r" / "checkpoints").exists()
+
+
 def test_gallery_tiles_each_task_with_its_instruction(tmp_path):
     import imageio.v2 as imageio
 

@@ -21,6 +21,7 @@ from cliport6d.models import (
     CheckpointError, InputShapeError, ModelConfigError, WeightsUnavailableError, build_model, load_checkpoint,
     save_checkpoint,
 )
+from cliport6d.models.encoders import check_weights
 from cliport6d.models import blocks
 from cliport6d.models.blocks import Conv2d
 from cliport6d.models import transport as transport_mod
@@ -381,6 +382,25 @@ def test_bf16_training_recasts_weights_in_backward_instead_of_keeping_copies(bas
     assert all(torch.equal(grads[0][n], grads[1][n]) for n in grads[0])
 
 
+@pytest.mark.parametrize("native", [False, True])
+def test_auto_precision_is_bf16_only_where_bf16_is_native(base_cfg, monkeypatch, native):
+    """``precision: auto`` gives the fp32 model's loss bit for bit where bf16 would be emulated, and
+    the bf16 model's where it is native."""
+    from cliport6d.models import config as config_mod
+
+    monkeypatch.setattr(config_mod, "native_bf16", lambda device_type: native)
+    assert config_mod.uses_bf16("auto", "cpu") is native
+    assert config_mod.uses_bf16("bf16", "cpu") and not config_mod.uses_bf16("fp32", "cpu")
+    losses = {}
+    for precision in ("auto", "fp32", "bf16"):
+        cfg = copy.deepcopy(base_cfg)
+        cfg["precision"] = precision
+        model = build_model(cfg, SIXDOF)
+        losses[precision] = float(model.loss(make_batch(model, 2, 3))[0].detach())
+    assert losses["fp32"] != losses["bf16"]
+    assert losses["auto"] == losses["bf16" if native else "fp32"]
+
+
 def test_feature_rotation_approximation_and_bf16_run(base_cfg):
     cfg = copy.deepcopy(base_cfg)
     cfg["transport"]["query_rotation"] = "features"
@@ -623,20 +643,23 @@ def test_missing_weights_give_a_clear_error(base_cfg, monkeypatch, tmp_path):
 
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", True)  # never touch the network in tests
     monkeypatch.setattr(huggingface_hub, "try_to_load_from_cache", lambda *a, **k: None)  # nothing cached
+    def refused(cfg, pattern):  # the check before any work and the build itself say the same
+        for attempt in (check_weights, lambda c: build_model(c, PLANAR)):
+            with pytest.raises(WeightsUnavailableError, match=pattern + ".*transporter_lang_cpu"):
+                attempt(cfg)
+
     cfg = copy.deepcopy(base_cfg)
     cfg["semantic"]["weights"] = "openai"
-    with pytest.raises(WeightsUnavailableError, match=r"CLIP RN50 weights 'openai'.*offline.*checkpoint path.*'random'"):
-        build_model(cfg, PLANAR)
+    refused(cfg, r"CLIP RN50 weights 'openai'.*offline.*checkpoint path.*'random'")
     cfg["semantic"]["weights"] = str(tmp_path / "nothing.pt")
-    with pytest.raises(WeightsUnavailableError, match=r"nothing.pt.*no such file.*'random'"):
-        build_model(cfg, PLANAR)
+    refused(cfg, r"nothing.pt.*no such file.*'random'")
     vit = small(model_yaml("clip_vit"))
     vit["semantic"]["weights"] = str(tmp_path / "no_folder")
-    with pytest.raises(WeightsUnavailableError, match=r"model.semantic.weights: folder .*no_folder.* does not exist"):
-        build_model(vit, PLANAR)
+    refused(vit, r"model.semantic.weights: folder .*no_folder.* does not exist")
     vit["semantic"]["weights"] = "openai/clip-vit-base-patch16"
-    with pytest.raises(WeightsUnavailableError, match=r"clip-vit-base-patch16.*'random'"):
-        build_model(vit, PLANAR)
+    refused(vit, r"clip-vit-base-patch16.*'random'")
+    for name in ("transporter_lang_cpu", "transporter_lang_cpu_sixdof"):  # the offline models pass
+        check_weights(model_yaml(name))
 
 
 def test_clip_weights_load_from_a_local_checkpoint(base_cfg, tmp_path):

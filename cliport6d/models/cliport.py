@@ -166,9 +166,10 @@ class CLIPort6D(nn.Module):
 
     @contextlib.contextmanager
     def _autocast(self) -> Iterator[None]:
-        """bf16 autocast where ``precision: bf16``; when it trains, backward re-casts the weights
-        rather than keeping their bf16 copies (:func:`recast_saved_weights`)."""
-        bf16 = self.settings.model["precision"] == "bf16"
+        """bf16 autocast where ``precision: bf16`` (or ``auto`` on a device with native bf16,
+        :func:`config_mod.uses_bf16`); when it trains, backward re-casts the weights rather than
+        keeping their bf16 copies (:func:`recast_saved_weights`)."""
+        bf16 = config_mod.uses_bf16(self.settings.model["precision"], self.device.type)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=bf16), \
                 (recast_saved_weights() if bf16 and torch.is_grad_enabled() else contextlib.nullcontext()):
             yield

@@ -13,8 +13,11 @@ keys that repeat a mode value (``n_rotations``, ``max_keypoints``, ``heads.roll_
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Mapping
+
+import torch
 
 from cliport6d.data.labels import LabelSpec
 from cliport6d.geometry import HeightmapSpec, SpecError
@@ -26,7 +29,22 @@ from cliport6d.models.heads import Z_FROM
 from cliport6d.models.streams import SEMANTIC, SPATIAL, STREAMS
 from cliport6d.models.transport import CORRELATIONS, QUERY_ROTATIONS
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
+@functools.cache
+def native_bf16(device_type: str) -> bool:
+    """Whether ``device_type`` runs bf16 at least as fast as fp32: a CUDA GPU with bf16, or a CPU
+    whose oneDNN has bf16 kernels (AVX-512 or AMX). On an AVX2-only CPU autocast emulates bf16 and
+    the CPU models' step is ~8x slower than in fp32 (docs/benchmarks.md)."""
+    if device_type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    return device_type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def uses_bf16(precision: str, device_type: str) -> bool:
+    """``model.precision`` on ``device_type``: ``bf16`` always, ``auto`` where bf16 is native."""
+    return precision == "bf16" or (precision == "auto" and native_bf16(device_type))
 LOSS_TERMS = ("attention", "pick_yaw", "transport", "z", "roll", "pitch", "gripper", "stop")
 PLANAR_KEYPOINTS = 2  # pick and place
 CLIP_RN50_STRIDE = 32

@@ -49,8 +49,13 @@ RANDOM = "random"
 # ------------------------------------------------------------------------------------------------
 # Weight sources
 # ------------------------------------------------------------------------------------------------
+# What trains with no downloaded weights at all (configs/model/transporter_lang_cpu*.yaml: the
+# Transporter streams with the offline MiniLM sentence encoder).
+OFFLINE_MODELS = "model=transporter_lang_cpu mode=planar_cpu (6-DoF: model=transporter_lang_cpu_sixdof mode=sixdof_cpu)"
+
+
 def _hint(key: str, kind: str) -> str:
-    return f"set {key} to a local {kind} or to '{RANDOM}'"
+    return f"set {key} to a local {kind} or to '{RANDOM}', or train a model that needs no download: {OFFLINE_MODELS}"
 
 
 def hub_offline() -> bool:
@@ -124,7 +129,7 @@ def load_hf(cls: Any, source: str, key: str) -> Any:
     if local.is_dir():
         source = str(local)
     elif source.startswith((".", "/", "~")):
-        raise WeightsUnavailableError(f"{key}: folder {source!r} does not exist; {_hint(key, 'folder')}")
+        _check_hf_source(source, key)
     try:
         return cls.from_pretrained(source, local_files_only=local.is_dir() or hub_offline())
     except (OSError, ValueError) as e:
@@ -132,6 +137,40 @@ def load_hf(cls: Any, source: str, key: str) -> Any:
             f"{key}: cannot load {cls.__name__} weights {source!r} (not a local folder, not cached, or "
             f"offline): {str(e).splitlines()[0]}; {_hint(key, 'folder')}"
         ) from e
+
+
+def check_weights(model_cfg: Mapping[str, Any]) -> None:
+    """Raise :class:`WeightsUnavailableError` now, before data or simulators are touched, when a
+    pretrained encoder that ``model_cfg`` (a ``configs/model/*.yaml``) names cannot be found: an
+    open_clip tag neither cached nor downloadable, a missing checkpoint file or folder, a hub id
+    while offline and not cached. Nothing is loaded; building the model loads the weights."""
+    streams = model_cfg.get("streams", ())
+    semantic = model_cfg.get("semantic") or {}
+    language = model_cfg.get("language") or {}
+    sources = []  # (kind, weights, key)
+    if "semantic" in streams:
+        sources.append(("clip" if semantic.get("backbone") in OPENCLIP_ARCH else "hf", str(semantic.get("weights")), "model.semantic.weights"))
+    if language.get("encoder") in ("clip", "hf_clip", "transformers"):
+        sources.append(("clip" if language["encoder"] == "clip" else "hf", str(language.get("weights")), "model.language.weights"))
+    for kind, weights, key in sources:
+        if weights == RANDOM:
+            continue
+        if kind == "clip":
+            resolve_openclip_weights(OPENCLIP_ARCH["clip_rn50"], weights, key)
+        elif not Path(weights).expanduser().is_dir():
+            _check_hf_source(weights, key)
+
+
+def _check_hf_source(source: str, key: str) -> None:
+    """A hub id usable without waiting: cached, or the hub reachable (a folder was checked before)."""
+    if source.startswith((".", "/", "~")):
+        raise WeightsUnavailableError(f"{key}: folder {source!r} does not exist; {_hint(key, 'folder')}")
+    if not hub_offline():
+        return
+    from huggingface_hub import try_to_load_from_cache
+
+    if not isinstance(try_to_load_from_cache(source, "config.json"), str):
+        raise WeightsUnavailableError(f"{key}: {source!r} is not cached and this machine is offline; {_hint(key, 'folder')}")
 
 
 # ------------------------------------------------------------------------------------------------

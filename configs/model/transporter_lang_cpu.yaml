@@ -7,7 +7,7 @@ defaults:
   - transporter
   - _self_
 name: transporter_lang_cpu
-precision: bf16              # an approximation (docs/models.md): 1.3-1.4x the fp32 step (benchmarks/bench_train.py)
+precision: auto              # bf16 (an approximation, docs/models.md; 1.3-1.4x the fp32 step) where the CPU has native bf16, else fp32 (emulated bf16: ~8x slower)
 norm: none                   # GroupNorm cost 1.6x the step time (benchmarks/bench_train.py)
 spatial:
   widths: [16, 32, 64, 128]      # stem/level 0 at 1x, then /2, /4, /8: full-resolution work dominates
