@@ -6,10 +6,13 @@ curves drawn here as inline SVG (val score per checkpoint; training and val loss
 the run's ``learning_curves.png`` when :mod:`cliport6d.curves` made one, and a list of every
 evaluation. ``OUT/episodes/<result>.html`` has, per episode, the instructions, score, success and
 failure reasons and, where evaluation saved them (``save_viz`` / ``save_video``), the fused colour
-map with the predicted keypoints, the pick and place heatmaps of each step and the rollout GIF.
+map with the predicted keypoints, the pick and place heatmaps of each step, its 3D view
+(:mod:`cliport6d.browser3d`: the point cloud with the predicted and oracle keypoints as gripper
+frames) and the rollout GIF.
 
-The pages link the result folders' files by relative paths and load nothing else, so they open
-from ``file://`` with no server or network; every text they show is HTML-escaped.
+The pages link the result folders' files by relative paths and load nothing else (plotly's bundle is
+copied beside ``index.html``), so they open from ``file://`` with no server or network; every text
+they show is HTML-escaped.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from pathlib import Path
 from typing import Iterable
 from urllib.parse import quote
 
+from cliport6d import browser3d
 from cliport6d.curves import read_metrics
 from cliport6d.io import episode_viz_dir, safe_name, write_text_atomic
 from cliport6d.report import ResultsTable, cell_text, load_results, results_table, row_name
@@ -54,9 +58,9 @@ def _href(target: Path, page_dir: Path) -> str:
     return quote(Path(os.path.relpath(target.resolve(), page_dir.resolve())).as_posix())
 
 
-def _page(title: str, body: list[str]) -> str:
+def _page(title: str, body: list[str], head: list[str] = ()) -> str:
     return "\n".join(["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">', f"<title>{_e(title)}</title>",
-                      f"<style>{_STYLE}</style></head><body>", *body, "</body></html>", ""])
+                      f"<style>{_STYLE}</style>", *head, "</head><body>", *body, "</body></html>", ""])
 
 
 # ---- SVG line plots ----------------------------------------------------------------------------
@@ -279,14 +283,18 @@ def _episode_section(i: int, ep: dict, folder: Path, page_dir: Path) -> list[str
         txt = folder / f"step{t:02d}_instruction.txt"
         said = txt.read_text().strip() if txt.is_file() else ""
         out.append(f"<p>step {t}: {_e(said)}</p><div>" + "".join(_figure(_href(f, page_dir), cap) for cap, f in pictures) + "</div>")
+        scene = folder / f"step{t:02d}_scene3d.json"
+        if scene.is_file():
+            out.append(browser3d.scene_html(scene, f"scene{i:03d}-{t:02d}", t))
     gif = folder / "rollout.gif"
     if gif.is_file():
         out.append("<div>" + _figure(_href(gif, page_dir), "rollout (front camera at each decision)") + "</div>")
     return out
 
 
-def result_page(r: dict, page_dir: Path, index_href: str) -> str:
-    """The page of one result JSON: its summary, a table of its episodes, their pictures."""
+def result_page(r: dict, page_dir: Path, index_href: str, plotly_href: str) -> str:
+    """The page of one result JSON: its summary, a table of its episodes, their pictures and 3D
+    views (``plotly_href``: plotly's bundle from the page)."""
     s = r["summary"]
     meta = [("task", r["task"]), ("split", r["split"]), ("agent", r["agent"]), ("model", r["model"]),
             ("demos", r["n_demos"]), ("checkpoint", r["checkpoint"]), ("step", r.get("step")),
@@ -312,7 +320,8 @@ def result_page(r: dict, page_dir: Path, index_href: str) -> str:
     body.append("</table>")
     if sections:
         body += ["<h2>Pictures</h2>", *sections]
-    return _page(_result_label(r), body)
+    scenes = any('class="scene3d"' in line for line in sections)
+    return _page(_result_label(r), body, browser3d.head(plotly_href) if scenes else [])
 
 
 def index_page(split: str, table: ResultsTable | None, runs: list[Run], others: list[dict], links: dict[str, str],
@@ -350,7 +359,10 @@ def write_browser(folders: Iterable[str | Path], out_dir: str | Path, split: str
     slugs = _slugs(results)
     written = set()
     for r in results:
-        written.add(write_text_atomic(pages / f"{slugs[r['_file']]}.html", result_page(r, pages, "../index.html")))
+        written.add(write_text_atomic(pages / f"{slugs[r['_file']]}.html",
+                                      result_page(r, pages, "../index.html", f"../{browser3d.PLOTLY_FILE}")))
+    if any(next(episode_viz_dir(r["_file"], i).glob(browser3d.SCENE_GLOB), None) for r in results for i in range(len(r["episodes"]))):
+        browser3d.write_plotly(out)
     for stale in set(pages.glob("*.html")) - written:  # pages of results no longer there
         stale.unlink()
     links = {f: f"episodes/{quote(s)}.html" for f, s in slugs.items()}

@@ -21,7 +21,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from cliport6d import cpu
+from cliport6d import cpu, scene3d
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
 from cliport6d.journal import EpisodeJournal, file_sha256, holds_episodes, journal_file, journal_key
@@ -189,8 +189,9 @@ def evaluate(cfg: DictConfig) -> list[Path]:
 
 
 class _Recorder:
-    """Wraps a policy to save, per step, the pick heatmap and place volume over the colour map,
-    and, at the end, a GIF of the front camera at each decision point."""
+    """Wraps a policy to save, per step, the pick heatmap and place volume over the colour map and
+    (``save_3d``) the step in 3D (:mod:`cliport6d.scene3d`), and, at the end, a GIF of the front
+    camera at each decision point."""
 
     def __init__(self, policy, folder: Path, spec: LabelSpec, cfg: DictConfig):
         self.policy, self.folder, self.spec, self.cfg = policy, folder, spec, cfg
@@ -217,6 +218,10 @@ class _Recorder:
                     viz.save_png(self.folder / f"step{self.t:02d}_place{k + 1}_heatmap.png",
                                  viz.overlay_heatmap(topdown.color, place), scale=3)
             write_text_atomic(self.folder / f"step{self.t:02d}_instruction.txt", instruction + "\n")
+            if self.cfg.save_3d:
+                # the oracle's answer from the same state beside the prediction (rendering and
+                # asking the oracle move nothing in the simulation)
+                scene3d.write_step(self.folder, self.t, env, action, env.unwrapped.oracle(), seed=self.t)
         self.t += 1
         return action
 

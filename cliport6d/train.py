@@ -56,6 +56,19 @@ def _dist() -> tuple[int, int]:
     return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
 
 
+def _agreed(flag: bool, world: int, device: torch.device, by: str) -> bool:
+    """``flag`` as every rank sees it: true on ``by="all"`` ranks, or rank 0's (``by="rank 0"``).
+    One rank leaving the training loop alone would leave the others waiting in an all-reduce."""
+    if world == 1:
+        return flag
+    t = torch.tensor([float(flag)], device=device)
+    if by == "all":
+        torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MIN)
+    else:
+        torch.distributed.broadcast(t, 0)
+    return bool(t.item())
+
+
 MOMENTS = ("fp32", "int8")
 
 
@@ -204,6 +217,7 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     device = torch.device(cfg.device if cfg.device != "auto" else ("cuda" if torch.cuda.is_available() else "cpu"))
     if device.type == "cuda" and world > 1:
         device = torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+        torch.cuda.set_device(device)  # NCCL's collectives run on the current device
     run = Path(cfg.run_dir)
     ckdir = checkpoint_dir(run)
     tasks = expand_tasks(cfg.task)
@@ -275,11 +289,14 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     t_last = time.perf_counter()
     for step in bar:
         rng = np.random.default_rng([int(cfg.seed), step, rank])
+        # Under DDP every rank draws the step's order from the same generator and takes its own
+        # slice of it, so no sample is in two ranks' batches; each rank augments its own.
+        order_rng = np.random.default_rng([int(cfg.seed), step]) if world > 1 else None
         torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
-        batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment),
-                                             max_rotation=max_rotation)), device)
+        batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
+                                             order_rng=order_rng, shard=(rank, world))), device)
         total, parts = net(batch)
-        if not bool(torch.isfinite(total)):  # before backward: the optimiser steps inside it
+        if not _agreed(bool(torch.isfinite(total)), world, device, by="all"):  # before backward: the optimiser steps inside it
             raise NonFiniteLossError(
                 f"step {step + 1}: the loss is {float(total.detach())} ("
                 + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
@@ -288,37 +305,39 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
         optimizer_step(total, opt, params, cfg.optim.grad_clip)
         sched.step()
         done = step + 1
-        if rank != 0:
-            continue
-        if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
-            now = time.perf_counter()
-            rate = int(cfg.log_every) / max(now - t_last, 1e-9)
-            t_last = now
-            logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
-                    "steps_per_s": rate,
-                    **{f"loss/{k}": float(v) for k, v in parts.items()}}
-            for k, v in logs.items():
-                if k != "step":
-                    writer.add_scalar(f"train/{k}", v, done)
-            _append_jsonl(metrics_path, logs)
-            bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
         val_losses = None
-        if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
-            val_losses = validation_loss(model, val, int(cfg.batch_size), device)
-            model.train()
-            for k, v in val_losses.items():
-                writer.add_scalar(f"val/{k}", v, done)
-            _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
-        # time_limit_min: this process's minutes (a job's limit); train_minutes: the run's, across resumes
-        out_of_time = cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min)
-        out_of_budget = budget_s is not None and elapsed() > budget_s
-        if done % int(cfg.save_every) == 0 or done == end or out_of_time or out_of_budget:
+        if rank == 0:
+            if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
+                now = time.perf_counter()
+                rate = int(cfg.log_every) / max(now - t_last, 1e-9)
+                t_last = now
+                logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
+                        "steps_per_s": rate,
+                        **{f"loss/{k}": float(v) for k, v in parts.items()}}
+                for k, v in logs.items():
+                    if k != "step":
+                        writer.add_scalar(f"train/{k}", v, done)
+                _append_jsonl(metrics_path, logs)
+                bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
+            if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
+                val_losses = validation_loss(model, val, int(cfg.batch_size), device)
+                model.train()
+                for k, v in val_losses.items():
+                    writer.add_scalar(f"val/{k}", v, done)
+                _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
+        # time_limit_min: this process's minutes (a job's limit); train_minutes: the run's, across
+        # resumes. Rank 0's clock decides for every rank, which must stop after the same step.
+        out_of_time = _agreed(cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min), world, device, by="rank 0")
+        out_of_budget = _agreed(budget_s is not None and elapsed() > budget_s, world, device, by="rank 0")
+        if rank == 0 and (done % int(cfg.save_every) == 0 or done == end or out_of_time or out_of_budget):
             save(done, val_losses)
         if out_of_budget:
-            print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
+            if rank == 0:
+                print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
             break
         if out_of_time:
-            print(f"time_limit_min={cfg.time_limit_min} reached after step {done}; resume=true continues")
+            if rank == 0:
+                print(f"time_limit_min={cfg.time_limit_min} reached after step {done}; resume=true continues")
             break
     if writer is not None:
         writer.close()

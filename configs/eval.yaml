@@ -18,6 +18,7 @@ run_dir: runs/${agent}
 seed: 0               # the random agent's seed
 threads: null
 save_viz: false       # pick heatmap and place volume PNGs for each step
+save_3d: true         # with save_viz: each step's point cloud and keypoints (page 3D view, PLY files)
 save_video: false     # GIF of the front camera at each decision point
 viz_episodes: 3       # how many episodes get pictures
 video_camera: front

@@ -9,6 +9,7 @@ task: cliport6d-boxes
 seed: 0
 out_dir: ${hydra:runtime.output_dir}
 scale: 2          # enlarge the fused maps in the PNGs for readability
+ply_points: 200000  # at most this many points in cloud.ply (a random subset; null: all)
 
 log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 

@@ -135,3 +135,53 @@ def test_svg_plot_scales_points_into_the_frame():
     assert xs[0] < xs[1] < xs[2] and ys[0] > ys[1] > ys[2]  # x to the right, y upwards (SVG rows run down)
     assert abs((ys[0] - ys[1]) - (ys[1] - ys[2])) < 0.2  # equal ratios are equal steps on a log axis
     assert "a &lt;b&gt;" in svg and svg_plot([], "t", "x", "y") == ""
+
+
+def _write_scene(folder: Path, t: int, n_predicted: int, n_oracle: int) -> None:
+    """A step record as evaluation writes it (cliport6d.scene3d): a coloured cloud and keypoints."""
+    from cliport6d.actions import GRIPPER_CLOSED, Keypoint, KeypointSequence
+    from cliport6d.scene3d import SCENE_FILE, keypoint_records
+
+    rng = np.random.default_rng(t)
+    pts = rng.uniform([-0.3, -0.3, 0.0], [0.3, 0.3, 0.1], (2000, 3))
+    kps = [Keypoint.from_euler([0.05 * k, 0.0, 0.1], [0.0, 0.3 * k, 0.2 * k], gripper=GRIPPER_CLOSED * (k % 2))
+           for k in range(max(n_predicted, n_oracle))]
+    record = {"points": pts.round(4).tolist(), "colors": rng.integers(0, 256, (len(pts), 3)).tolist(),
+              "keypoints": {"predicted": keypoint_records(KeypointSequence(tuple(kps[:n_predicted]))),
+                            "oracle": keypoint_records(KeypointSequence(tuple(kps[:n_oracle])))}}
+    (folder / SCENE_FILE.format(t=t)).write_text(json.dumps(record))
+
+
+def test_episode_pages_show_each_step_in_3d_in_chromium(tmp_path):
+    """A step's point cloud and keypoint frames render with plotly's bundle copied beside the index
+    (no network): the view says how many keypoints it draws, Chromium draws it on a WebGL canvas."""
+    from PIL import Image
+
+    from cliport6d import browser3d
+    from test_end_to_end import _headless
+
+    test = _write_run(tmp_path / "run")
+    _write_scene(episode_viz_dir(test, 0), 0, n_predicted=2, n_oracle=3)
+    out = tmp_path / "report"
+    write_browser([tmp_path / "run" / "results"], out)
+    page = out / "episodes" / f"{test.name.removesuffix('.json')}.html"
+    text = page.read_text()
+    assert text.count('class="scene3d"') == 1 and 'data-predicted="2" data-oracle="3"' in text
+    assert "2 predicted keypoints" in text and "3 oracle keypoints" in text
+    assert ("script", out / "episodes" / "../plotly.min.js") in local_references(page)
+    assert (out / browser3d.PLOTLY_FILE).stat().st_size > 1_000_000  # the whole bundle, not a stub
+    assert "&lt;script&gt;alert(1)" in text  # the instruction stays escaped beside the scripts
+    dom = _headless(page, tmp_path / "profile", "--virtual-time-budget=15000", "--dump-dom").stdout
+    view = re.search(r'(<div class="scene3d[^"]*"[^>]*>)(.*?)<p class="scene3d-caption">', dom, re.S)
+    assert view is not None and 'data-rendered="yes"' in view.group(1), view and view.group(1)
+    assert "<canvas" in view.group(2)
+    # the same view alone on a page, screenshotted: the cloud's colours are on the canvas
+    alone = out / "episodes" / "alone.html"
+    alone.write_text("<html><head>" + "".join(browser3d.head("../plotly.min.js")) + "</head><body style='margin:0'>"
+                     + browser3d.scene_html(episode_viz_dir(test, 0) / "step00_scene3d.json", "v", 0) + "</body></html>")
+    shot = tmp_path / "view.png"
+    _headless(alone, tmp_path / "profile", "--virtual-time-budget=15000", f"--screenshot={shot}", "--window-size=720,540")
+    with Image.open(shot) as im:
+        rgb = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    coloured = (rgb.max(1) - rgb.min(1)) > 40  # not white, grey or black: the cloud's random colours
+    assert coloured.mean() > 0.02 and len({tuple(c) for c in rgb[coloured][::7]}) > 100

@@ -2,12 +2,14 @@
 headless Chromium), on a tiny config; quiet output; re-running an evaluation."""
 
 import json
+import re
 import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -140,6 +142,18 @@ def test_the_defaults_train_offline_and_clip_without_weights_stops_first(tmp_pat
     assert "scripts/demos.py" not in p.stderr and not (tmp_path / "r" / "checkpoints").exists()
 
 
+def test_show_obs_writes_the_pictures_and_3d_files(tmp_path):
+    import open3d as o3d
+
+    p = run("show_obs.py", f"task={TASK}", "camera.width=64", "camera.height=64", f"out_dir={tmp_path}", "ply_points=5000")
+    assert "oracle: 2 keypoints" in p.stdout
+    assert {"fused_color.png", "fused_height.png", "fused_oracle.png", "instruction.txt"} <= {f.name for f in tmp_path.iterdir()}
+    points = np.asarray(o3d.io.read_point_cloud(str(tmp_path / "cloud.ply")).points)
+    assert points.shape == (5000, 3) and points[:, 2].max() > 0.01  # objects stand above the table
+    frames = o3d.io.read_triangle_mesh(str(tmp_path / "oracle_keypoints.ply"))
+    assert len(frames.vertices) > 0 and len(frames.triangles) > 0
+
+
 def test_gallery_tiles_each_task_with_its_instruction(tmp_path):
     import imageio.v2 as imageio
 
@@ -208,7 +222,15 @@ def test_browser_renders_in_chromium(tiny_run, tmp_path_factory):
                     im.verify()  # a whole image file, not a cut-off one
     model = next(p for p in pages if "-test-model-" in p.name)
     assert len([t for tag, t in local_references(model) if tag == "img"]) >= 4  # keypoints, pick, place, GIF
-    assert "<img" in _headless(model, tmp_path / "profile", "--dump-dom").stdout
+    dom = _headless(model, tmp_path / "profile", "--virtual-time-budget=15000", "--dump-dom").stdout
+    assert "<img" in dom
+    # each recorded step in 3D: plotly drew it, and it counts the keypoints its record holds
+    scenes = sorted((tiny_run.run / "results" / "viz").rglob("step*_scene3d.json"))  # the test episode's
+    views = re.findall(r'<div class="scene3d[^"]*"[^>]*>', dom)
+    assert scenes and len(views) == len(scenes) and all('data-rendered="yes"' in v for v in views), views
+    first = json.loads(scenes[0].read_text())
+    assert f'data-predicted="{len(first["keypoints"]["predicted"])}"' in views[0]
+    assert len(first["keypoints"]["predicted"]) == len(first["keypoints"]["oracle"]) == 2  # planar: pick, place
     for page, shot in ((index, tmp_path / "index.png"), (model, tmp_path / "episodes.png")):
         _headless(page, tmp_path / "profile", f"--screenshot={shot}", "--window-size=1200,1600", "--hide-scrollbars")
         with Image.open(shot) as im:

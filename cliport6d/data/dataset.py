@@ -69,19 +69,27 @@ class DemoDataset:
         s = self.samples[i]
         return augment_sample(s, self.spec.heightmap, rng, max_rotation) if rng is not None else s
 
-    def batches(self, batch_size: int, rng: np.random.Generator, augment: bool = True,
-                max_rotation: float = np.pi) -> Iterator[dict]:
-        """An endless stream of shuffled batches (deterministic for a given ``rng`` state);
-        ``augment``: each sample SE(2)-augmented, turned by at most ``max_rotation`` radians."""
+    def batches(self, batch_size: int, rng: np.random.Generator, augment: bool = True, max_rotation: float = np.pi,
+                order_rng: np.random.Generator | None = None, shard: tuple[int, int] = (0, 1)) -> Iterator[dict]:
+        """An endless stream of shuffled batches (deterministic for given generator states);
+        ``augment``: each sample SE(2)-augmented with ``rng``, turned by at most ``max_rotation``
+        radians. ``order_rng`` (default ``rng``) draws the order; with ``shard=(rank, world)`` the
+        order is cut into global batches of ``world * batch_size`` and this stream yields the
+        ``rank``-th slice of each: processes whose ``order_rng`` share a seed get disjoint samples
+        (while the dataset holds at least one global batch; below that, draws repeat)."""
         n = len(self.samples)
+        order_rng = rng if order_rng is None else order_rng
+        rank, world = shard
+        size = batch_size * world
         while True:
-            if n < batch_size:  # fewer samples than one batch: draw with replacement
-                chunks = [rng.integers(0, n, batch_size)]
-            else:  # an epoch of full batches, the remainder dropped
-                order = rng.permutation(n)
-                chunks = [order[i:i + batch_size] for i in range(0, n - batch_size + 1, batch_size)]
+            if n < size:  # fewer samples than one global batch: draw with replacement
+                chunks = [order_rng.integers(0, n, size)]
+            else:  # an epoch of full global batches, the remainder dropped
+                order = order_rng.permutation(n)
+                chunks = [order[i:i + size] for i in range(0, n - size + 1, size)]
             for idx in chunks:
-                yield collate([self.sample(int(i), rng if augment else None, max_rotation) for i in idx], self.spec)
+                mine = idx[rank * batch_size:(rank + 1) * batch_size]
+                yield collate([self.sample(int(i), rng if augment else None, max_rotation) for i in mine], self.spec)
 
 
 def collate(samples: Sequence[dict], spec: LabelSpec) -> dict:
