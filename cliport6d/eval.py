@@ -221,7 +221,7 @@ class _Recorder:
             if self.cfg.save_3d:
                 # the oracle's answer from the same state beside the prediction (rendering and
                 # asking the oracle move nothing in the simulation)
-                scene3d.write_step(self.folder, self.t, env, action, env.unwrapped.oracle(), seed=self.t)
+                scene3d.write_step(self.folder, self.t, env, action, env.unwrapped.oracle(), self.spec.heightmap.bounds, seed=self.t)
         self.t += 1
         return action
 

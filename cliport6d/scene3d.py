@@ -3,7 +3,8 @@ pages' 3D view (``cliport6d.browser``) and for 3D viewers (PLY, ``cliport6d.ply`
 
 A step's record, ``stepNN_scene3d.json`` in the episode's picture folder::
 
-    {"points": [[x, y, z], ...] (N, 3) metres, world frame, the robot's points left out,
+    {"points": [[x, y, z], ...] (N, 3) metres, world frame, in the heightmap's bounds (plus
+                CROP_MARGIN), the robot's points left out,
      "colors": [[r, g, b], ...] (N, 3) 0-255,
      "keypoints": {"predicted": [KP, ...], "oracle": [KP, ...]}}     (a list may be empty)
     KP = {"position": [x, y, z], "quat": [w, x, y, z] of the TCP, "gripper": 0..1 (1 closes),
@@ -29,6 +30,8 @@ from cliport6d.ply import FRAME_SIZE, write_cloud, write_keypoints
 PAGE_POINTS = 4000
 PLY_POINTS = 200_000
 SCENE_FILE = "step{t:02d}_scene3d.json"
+# Metres of room kept around the heightmap's bounds: a gripper above the grid, a tilted cup's rim.
+CROP_MARGIN = 0.1
 
 
 def keypoint_records(action: KeypointSequence | None) -> list[dict]:
@@ -55,11 +58,20 @@ def scene_cloud(env) -> PointCloud:
     return cloud_of(u.capture(), u.robot_segmentation_ids())
 
 
+def crop(cloud: PointCloud, bounds, margin: float = CROP_MARGIN) -> PointCloud:
+    """The points of ``cloud`` inside ``bounds`` ((x0, x1), (y0, y1), (z0, z1)) grown by ``margin``."""
+    lo = np.array([b[0] for b in bounds]) - margin
+    hi = np.array([b[1] for b in bounds]) + margin
+    keep = np.all((cloud.xyz >= lo) & (cloud.xyz <= hi), axis=1)
+    return PointCloud(cloud.xyz[keep], cloud.rgb[keep], cloud.seg[keep])
+
+
 def write_step(folder: Path, t: int, env, predicted: KeypointSequence | None, oracle: KeypointSequence | None,
-               seed: int = 0) -> Path:
-    """Step ``t``'s record in ``folder`` (module docstring), and beside it ``stepNN_cloud.ply`` and
-    ``stepNN_keypoints.ply`` (the predicted keypoints' frames) for a 3D viewer."""
-    cloud = scene_cloud(env)
+               bounds, seed: int = 0) -> Path:
+    """Step ``t``'s record in ``folder`` (module docstring), the cloud cropped to the heightmap's
+    ``bounds`` (the floor and walls far off would shrink the view), and beside it
+    ``stepNN_cloud.ply`` and ``stepNN_keypoints.ply`` (the predicted keypoints' frames)."""
+    cloud = crop(scene_cloud(env), bounds)
     page = cloud.subsample(PAGE_POINTS, seed)
     record = {"points": np.round(page.xyz.astype(np.float64), 4).tolist(), "colors": page.rgb.astype(int).tolist(),
               "keypoints": {"predicted": keypoint_records(predicted), "oracle": keypoint_records(oracle)}}

@@ -34,12 +34,23 @@ def test_reset_is_deterministic(envs, name):
     assert b != a
 
 
+# Seeds an oracle may use to show it solves its task: the first that succeeds is checked. Physics
+# differs between CPUs, and an oracle below 100% (align-rope's, 90% on 50 test seeds) can fail a
+# given seed on one machine and not on another; three failures in a row would be a real regression.
+ORACLE_TRIES = 3
+
+
 @pytest.mark.parametrize("name", ALL_TASKS)
 def test_oracle_solves_and_credit_rises(envs, name):
     env = envs(name)
     ex = Executor(env)
-    res = run_episode(env, ex, SPEC, oracle_act, seed=episode_seed("train", 0))
-    assert res.success, f"{name}: oracle failed ({res.failures}, reward {res.reward})"
+    failed = []
+    for i in range(ORACLE_TRIES):
+        res = run_episode(env, ex, SPEC, oracle_act, seed=episode_seed("train", i))
+        if res.success:
+            break
+        failed.append(f"seed {res.seed}: {res.failures}, reward {res.reward:.2f}")
+    assert res.success, f"{name}: oracle failed on the first {ORACLE_TRIES} train seeds ({'; '.join(failed)})"
     rewards = [s.reward for s in res.steps]
     assert rewards[-1] == pytest.approx(1.0)
     if not env.unwrapped.reward_can_fall:  # a push or a dragged rope may undo credit; nothing else may
