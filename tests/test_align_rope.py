@@ -146,7 +146,7 @@ def test_a_models_pick_and_place_lifts_the_rope_as_the_oracle_does(envs):
 
 
 def test_the_oracle_tries_elsewhere_after_a_grasp_that_left_the_rope_as_it_lay(envs):
-    """An empty grasp leaves the state as it was; the oracle must not ask for the same grasp again."""
+    """An empty grasp leaves the bead off its point; the oracle must not ask for the same grasp again."""
     env = envs(TASK)
     env.reset(seed=1)
     u = env.unwrapped

@@ -34,9 +34,10 @@ def test_reset_is_deterministic(envs, name):
     assert b != a
 
 
-# Seeds an oracle may use to show it solves its task: the first that succeeds is checked. Physics
-# differs between CPUs, and an oracle below 100% (align-rope's, 90% on 50 test seeds) can fail a
-# given seed on one machine and not on another; three failures in a row would be a real regression.
+# Seeds an oracle may use to show it solves its task: the first that succeeds is checked. An
+# episode can differ between machines and between processes (physics on another CPU, the motion
+# planner's random stream), and an oracle below 100% (align-rope's, 92% on 50 test seeds) can fail
+# a given seed in one run and not in another; three failures in a row would be a real regression.
 ORACLE_TRIES = 3
 
 

@@ -45,10 +45,6 @@ PAD_HALF_WIDTH = 0.011
 GRASP_NEIGHBOURS = 2
 # Room (metres) kept between the rope and the workspace edge when it is laid out.
 ROPE_MARGIN = 0.02
-# An empty grasp leaves the rope as it lay, and the same state would ask for the same grasp again
-# (on another machine's physics, 8 times over until the step limit): a bead that stayed within this
-# (metres) of where the last grasp aimed was missed, and the oracle tries elsewhere next.
-MISSED_WITHIN = 0.005
 
 
 def in_reach(xy: np.ndarray, margin: float = 0.0) -> bool:
@@ -135,8 +131,8 @@ class AlignRope(Task):
     def _initialize_objects(self, rng, options):
         h = np.asarray(self.episode["rope_headings"])
         self.rope.lay_flat(self.episode["rope_start"], h)
-        self._aim: tuple[int, int, np.ndarray] | None = None  # (simulator step, bead, its xy) of the last grasp
-        self.missed = np.zeros(ROPE_BEADS, dtype=int)  # grasps of each bead that left it where it lay
+        self._aim: tuple[int, int] | None = None  # (simulator step, bead) of the last grasp chosen
+        self.missed = np.zeros(ROPE_BEADS, dtype=int)  # grasps of each bead that left it off its point
 
     def instruction(self) -> str:
         return f"align the rope from {self.direction}"
@@ -170,15 +166,18 @@ class AlignRope(Task):
         only ``LIFT`` (CLIPort's rope primitive; ``primitive_heights`` gives a model's actions the
         same lift and release height).
 
-        A bead an earlier grasp missed (:meth:`_note_missed`) goes after the beads not missed, and
-        is grasped, when its turn comes again, at every other try at its joint with the neighbour
+        A bead that an earlier grasp left off its point (:meth:`_note_missed`: an empty grasp, or
+        the fingers pushing it aside as they came down) goes after the beads not missed, and is
+        grasped, when its turn comes again, at every other try at its joint with the neighbour
         towards the rope's middle, which goes to the midpoint of their two target points: the
-        descending fingers push a free end aside where the joint holds still."""
+        descending fingers push a free end aside where the joint holds still. Without this the
+        same state asks for the same grasp again: on one machine's physics the oracle missed one
+        end bead 8 times until the step limit."""
         targets, d = self._matched_targets()
         if np.all(d < POS_TOLERANCE):
             return None
+        self._note_missed(d)
         xyz, axes = self.rope.positions(), self.rope.axes()
-        self._note_missed(xyz)
         order = [int(j) for j in np.argsort(-d) if d[j] >= POS_TOLERANCE]
         # Ends first: an end pulled to its point drags the rope straight behind it, where a middle
         # bead put on the line leaves the slack bunched on either side of it.
@@ -194,21 +193,21 @@ class AlignRope(Task):
             grasp, goal = (xyz[k] + xyz[n]) / 2, (targets[k] + targets[n]) / 2
             joint = xyz[n] - xyz[k]
             yaw = half_turn(float(np.arctan2(joint[1], joint[0])))
-        self._aim = (int(self.elapsed_steps[0]), k, xyz[k, :2].copy())
+        self._aim = (int(self.elapsed_steps[0]), k)
         line = self.line[1] - self.line[0]
         place_yaw = nearest_equivalent(float(np.arctan2(line[1], line[0])), yaw)
         pick = np.array([grasp[0], grasp[1], max(grasp[2], GRASP_MIN_Z)])
         place = np.array([goal[0], goal[1], max(BEAD_RADIUS + RELEASE_ABOVE, GRASP_MIN_Z)])
         return pick_place(pick, place, pick_yaw=yaw, place_yaw=place_yaw, approach=LIFT)
 
-    def _note_missed(self, xyz: np.ndarray) -> None:
+    def _note_missed(self, d: np.ndarray) -> None:
         """Count the last grasp as missed when the simulator has stepped since it was chosen and its
-        bead still lies within ``MISSED_WITHIN`` of where it was (``xyz`` (N, 3) bead centres now).
-        Asking again without a step in between counts nothing, so the answer is the same."""
+        bead is still off its point (``d`` (N,) the beads' distances to their points now). Asking
+        again without a step in between counts nothing, so the answer is the same."""
         if self._aim is None:
             return
-        step, k, xy = self._aim
-        if int(self.elapsed_steps[0]) != step and np.linalg.norm(xyz[k, :2] - xy) < MISSED_WITHIN:
+        step, k = self._aim
+        if int(self.elapsed_steps[0]) != step and d[k] >= POS_TOLERANCE:
             self.missed[k] += 1
         self._aim = None
 
