@@ -292,9 +292,14 @@ def _episode_section(i: int, ep: dict, folder: Path, page_dir: Path) -> list[str
     return out
 
 
-def result_page(r: dict, page_dir: Path, index_href: str, plotly_href: str) -> str:
+def _has_scenes(r: dict) -> bool:
+    """Whether evaluation kept any step of result ``r`` in 3D (its pages need plotly)."""
+    return any(next(episode_viz_dir(r["_file"], i).glob(browser3d.SCENE_GLOB), None) for i in range(len(r["episodes"])))
+
+
+def result_page(r: dict, page_dir: Path, index_href: str, plotly_href: str | None = None) -> str:
     """The page of one result JSON: its summary, a table of its episodes, their pictures and 3D
-    views (``plotly_href``: plotly's bundle from the page)."""
+    views (``plotly_href``: plotly's bundle from the page, where ``r`` has any)."""
     s = r["summary"]
     meta = [("task", r["task"]), ("split", r["split"]), ("agent", r["agent"]), ("model", r["model"]),
             ("demos", r["n_demos"]), ("checkpoint", r["checkpoint"]), ("step", r.get("step")),
@@ -320,8 +325,7 @@ def result_page(r: dict, page_dir: Path, index_href: str, plotly_href: str) -> s
     body.append("</table>")
     if sections:
         body += ["<h2>Pictures</h2>", *sections]
-    scenes = any('class="scene3d"' in line for line in sections)
-    return _page(_result_label(r), body, browser3d.head(plotly_href) if scenes else [])
+    return _page(_result_label(r), body, browser3d.head(plotly_href) if plotly_href else [])
 
 
 def index_page(split: str, table: ResultsTable | None, runs: list[Run], others: list[dict], links: dict[str, str],
@@ -358,10 +362,13 @@ def write_browser(folders: Iterable[str | Path], out_dir: str | Path, split: str
     pages = out / "episodes"
     slugs = _slugs(results)
     written = set()
+    needs_plotly = False
     for r in results:
+        scenes = _has_scenes(r)
+        needs_plotly |= scenes
         written.add(write_text_atomic(pages / f"{slugs[r['_file']]}.html",
-                                      result_page(r, pages, "../index.html", f"../{browser3d.PLOTLY_FILE}")))
-    if any(next(episode_viz_dir(r["_file"], i).glob(browser3d.SCENE_GLOB), None) for r in results for i in range(len(r["episodes"]))):
+                                      result_page(r, pages, "../index.html", f"../{browser3d.PLOTLY_FILE}" if scenes else None)))
+    if needs_plotly:
         browser3d.write_plotly(out)
     for stale in set(pages.glob("*.html")) - written:  # pages of results no longer there
         stale.unlink()

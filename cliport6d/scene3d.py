@@ -62,8 +62,7 @@ def crop(cloud: PointCloud, bounds, margin: float = CROP_MARGIN) -> PointCloud:
     """The points of ``cloud`` inside ``bounds`` ((x0, x1), (y0, y1), (z0, z1)) grown by ``margin``."""
     lo = np.array([b[0] for b in bounds]) - margin
     hi = np.array([b[1] for b in bounds]) + margin
-    keep = np.all((cloud.xyz >= lo) & (cloud.xyz <= hi), axis=1)
-    return PointCloud(cloud.xyz[keep], cloud.rgb[keep], cloud.seg[keep])
+    return cloud.select(np.all((cloud.xyz >= lo) & (cloud.xyz <= hi), axis=1))
 
 
 def write_step(folder: Path, t: int, env, predicted: KeypointSequence | None, oracle: KeypointSequence | None,

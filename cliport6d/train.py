@@ -56,17 +56,18 @@ def _dist() -> tuple[int, int]:
     return (torch.distributed.get_rank(), world) if world > 1 else (0, 1)
 
 
-def _agreed(flag: bool, world: int, device: torch.device, by: str) -> bool:
-    """``flag`` as every rank sees it: true on ``by="all"`` ranks, or rank 0's (``by="rank 0"``).
-    One rank leaving the training loop alone would leave the others waiting in an all-reduce."""
+def _agreed(flags: list[bool], world: int, device: torch.device, by: str) -> list[bool]:
+    """``flags`` as every rank sees them, in one collective: each true on ``by="all"`` ranks, or
+    rank 0's (``by="rank 0"``). One rank leaving the training loop alone would leave the others
+    waiting in an all-reduce."""
     if world == 1:
-        return flag
-    t = torch.tensor([float(flag)], device=device)
+        return flags
+    t = torch.tensor([float(f) for f in flags], device=device)
     if by == "all":
         torch.distributed.all_reduce(t, op=torch.distributed.ReduceOp.MIN)
     else:
         torch.distributed.broadcast(t, 0)
-    return bool(t.item())
+    return [bool(v) for v in t.tolist()]
 
 
 MOMENTS = ("fp32", "int8")
@@ -296,7 +297,7 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
         batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
                                              order_rng=order_rng, shard=(rank, world))), device)
         total, parts = net(batch)
-        if not _agreed(bool(torch.isfinite(total)), world, device, by="all"):  # before backward: the optimiser steps inside it
+        if not _agreed([bool(torch.isfinite(total))], world, device, by="all")[0]:  # before backward: the optimiser steps inside it
             raise NonFiniteLossError(
                 f"step {step + 1}: the loss is {float(total.detach())} ("
                 + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
@@ -327,8 +328,9 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
                 _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
         # time_limit_min: this process's minutes (a job's limit); train_minutes: the run's, across
         # resumes. Rank 0's clock decides for every rank, which must stop after the same step.
-        out_of_time = _agreed(cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min), world, device, by="rank 0")
-        out_of_budget = _agreed(budget_s is not None and elapsed() > budget_s, world, device, by="rank 0")
+        out_of_time, out_of_budget = _agreed(
+            [cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min),
+             budget_s is not None and elapsed() > budget_s], world, device, by="rank 0")
         if rank == 0 and (done % int(cfg.save_every) == 0 or done == end or out_of_time or out_of_budget):
             save(done, val_losses)
         if out_of_budget:

@@ -29,22 +29,7 @@ from cliport6d.models.heads import Z_FROM
 from cliport6d.models.streams import SEMANTIC, SPATIAL, STREAMS
 from cliport6d.models.transport import CORRELATIONS, QUERY_ROTATIONS
 
-PRECISIONS = ("fp32", "bf16", "auto")
-
-
-@functools.cache
-def native_bf16(device_type: str) -> bool:
-    """Whether ``device_type`` runs bf16 at least as fast as fp32: a CUDA GPU with bf16, or a CPU
-    whose oneDNN has bf16 kernels (AVX-512 or AMX). On an AVX2-only CPU autocast emulates bf16 and
-    the CPU models' step is ~8x slower than in fp32 (docs/benchmarks.md)."""
-    if device_type == "cuda":
-        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
-    return device_type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-
-
-def uses_bf16(precision: str, device_type: str) -> bool:
-    """``model.precision`` on ``device_type``: ``bf16`` always, ``auto`` where bf16 is native."""
-    return precision == "bf16" or (precision == "auto" and native_bf16(device_type))
+PRECISIONS = ("fp32", "bf16", "auto")  # auto: bf16 where it is native (native_bf16)
 LOSS_TERMS = ("attention", "pick_yaw", "transport", "z", "roll", "pitch", "gripper", "stop")
 PLANAR_KEYPOINTS = 2  # pick and place
 CLIP_RN50_STRIDE = 32
@@ -119,6 +104,21 @@ def _from_mode(model_value: Any, mode_value: Any, model_key: str, mode_key: str)
             f"to take the mode's value (labels are binned with the mode's)"
         )
     return model_value
+
+
+@functools.cache
+def native_bf16(device_type: str) -> bool:
+    """Whether ``device_type`` runs bf16 at least as fast as fp32: a CUDA GPU with bf16, or a CPU
+    whose oneDNN has bf16 kernels (AVX-512 or AMX). On an AVX2-only CPU autocast emulates bf16 and
+    the CPU models' step is ~8x slower than in fp32 (docs/benchmarks.md)."""
+    if device_type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    return device_type == "cpu" and bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def uses_bf16(precision: str, device_type: str) -> bool:
+    """``model.precision`` on ``device_type``: ``bf16`` always, ``auto`` where bf16 is native."""
+    return precision == "bf16" or (precision == "auto" and native_bf16(device_type))
 
 
 @dataclass(frozen=True)

@@ -147,16 +147,17 @@ def check_weights(model_cfg: Mapping[str, Any]) -> None:
     streams = model_cfg.get("streams", ())
     semantic = model_cfg.get("semantic") or {}
     language = model_cfg.get("language") or {}
-    sources = []  # (kind, weights, key)
+    sources = []  # (open_clip arch, or None for a transformers source; weights; key)
     if "semantic" in streams:
-        sources.append(("clip" if semantic.get("backbone") in OPENCLIP_ARCH else "hf", str(semantic.get("weights")), "model.semantic.weights"))
+        sources.append((OPENCLIP_ARCH.get(semantic.get("backbone")), str(semantic.get("weights")), "model.semantic.weights"))
     if language.get("encoder") in ("clip", "hf_clip", "transformers"):
-        sources.append(("clip" if language["encoder"] == "clip" else "hf", str(language.get("weights")), "model.language.weights"))
-    for kind, weights, key in sources:
+        arch = OPENCLIP_ARCH["clip_rn50"] if language["encoder"] == "clip" else None  # as build_language
+        sources.append((arch, str(language.get("weights")), "model.language.weights"))
+    for arch, weights, key in sources:
         if weights == RANDOM:
             continue
-        if kind == "clip":
-            resolve_openclip_weights(OPENCLIP_ARCH["clip_rn50"], weights, key)
+        if arch is not None:
+            resolve_openclip_weights(arch, weights, key)
         elif not Path(weights).expanduser().is_dir():
             _check_hf_source(weights, key)
 

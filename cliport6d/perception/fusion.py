@@ -45,12 +45,15 @@ class PointCloud:
     rgb: np.ndarray
     seg: np.ndarray
 
+    def select(self, keep: np.ndarray) -> "PointCloud":
+        """The points ``keep`` picks: a (N,) bool mask or an index array."""
+        return PointCloud(self.xyz[keep], self.rgb[keep], self.seg[keep])
+
     def subsample(self, n: int, seed: int = 0) -> "PointCloud":
         """At most ``n`` of the points, drawn without replacement with ``seed``, in their order."""
         if len(self.xyz) <= n:
             return self
-        keep = np.sort(np.random.default_rng(seed).choice(len(self.xyz), n, replace=False))
-        return PointCloud(self.xyz[keep], self.rgb[keep], self.seg[keep])
+        return self.select(np.sort(np.random.default_rng(seed).choice(len(self.xyz), n, replace=False)))
 
     def to_open3d(self):
         """As an ``open3d.geometry.PointCloud`` (colours in [0, 1])."""

@@ -171,8 +171,8 @@ class AlignRope(Task):
         grasped, when its turn comes again, at every other try at its joint with the neighbour
         towards the rope's middle, which goes to the midpoint of their two target points: the
         descending fingers push a free end aside where the joint holds still. Without this the
-        same state asks for the same grasp again: on one machine's physics the oracle missed one
-        end bead 8 times until the step limit."""
+        same state asks for the same grasp again: in one run the oracle missed one end bead 8
+        times until the step limit."""
         targets, d = self._matched_targets()
         if np.all(d < POS_TOLERANCE):
             return None
