@@ -14,7 +14,9 @@ from __future__ import annotations
 import collections
 import json
 import shutil
+import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +24,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from cliport6d import cpu, scene3d
+from cliport6d.cluster import check_backend, connect, disconnect, run_ordered
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
 from cliport6d.journal import EpisodeJournal, file_sha256, holds_episodes, journal_file, journal_key
@@ -32,6 +35,7 @@ from cliport6d.rollout import run_episode
 from cliport6d.sim.cameras import CONFIG_DIR
 from cliport6d.sim.robot import Executor
 from cliport6d.task import episode_seed, expand_tasks, make_task
+from cliport6d.tracking import log_results
 from cliport6d.train import checkpoint_dir
 
 
@@ -95,8 +99,6 @@ def episode_seeds(task: str, split: str, n: int, demo_dir: str | None = None) ->
 
 def evaluate(cfg: DictConfig) -> list[Path]:
     """Run ``cfg`` (configs/eval.yaml); returns the result JSON paths."""
-    import torch
-
     check_types(cfg, CONFIG_DIR / "eval.yaml")
     cpu.configure(cfg.threads or None)
     tasks = expand_tasks(cfg.task)
@@ -113,79 +115,178 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     else:
         raise ValueError(f"unknown agent '{cfg.agent}'; expected model, random, oracle or oracle_labels")
     camera = OmegaConf.to_container(cfg.camera, resolve=True)
-    for ckpt_path, ck in agents:
-        spec = LabelSpec.from_config(mode)
-        sha256 = file_sha256(ckpt_path) if ckpt_path is not None else None  # once, not per task
-        for task in tasks:
-            ck_name = ckpt_path.name if ckpt_path is not None else "-"
-            n_demos = ck.extra.get("n_demos") if ck is not None else None
-            result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
-            seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
-            config = OmegaConf.to_container(cfg, resolve=True)
-            key = journal_key(result_file, config, sha256)
-            if cfg.skip_done and holds_episodes(result_file, key, seeds):
-                print(f"{result_file}: already evaluated with this checkpoint and config (skip_done=true): kept")
-                written.append(result_file)
-                continue
-            journal = EpisodeJournal(journal_file(result_file), key)
-            if journal.done:
-                print(f"{journal.path}: {sum(s in journal.done for s in seeds)} of {len(seeds)} episodes already run")
-            env = make_task(task, split=cfg.split, camera=camera)
-            env.reset(seed=0)
-            executor = Executor(env, turn_unreachable=bool(cfg.turn_unreachable))
-            if ck is not None:
-                policy = ModelPolicy(ck.model, spec, mode, privileged_keypoint_count=bool(cfg.privileged_keypoint_count),
-                                     privileged_gripper=bool(cfg.privileged_gripper))
-            elif cfg.agent == "random":
-                policy = RandomPolicy(spec, mode, seed=int(cfg.seed))
-            else:
-                policy = OraclePolicy(spec if cfg.agent == "oracle_labels" else None, mode)
-            n_recorded = min(len(seeds), int(cfg.viz_episodes)) if cfg.save_viz or cfg.save_video else 0
-            for i, seed in enumerate(tqdm(seeds, desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")):
-                if seed in journal.done:
-                    continue
-                record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if i < n_recorded else None
-                if hasattr(policy, "reseed"):
-                    policy.reseed(seed)
-                start = time.perf_counter()
-                res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and cfg.save_video)
-                elapsed = time.perf_counter() - start
-                if record is not None:
-                    record.finish(res, env)
-                reasons = res.failures
-                if not res.success and res.stopped == "max_steps":
-                    reasons = reasons + ["timeout"]
-                journal.append({"seed": seed, "score": 100 * res.reward, "success": res.success, "steps": len(res.steps),
-                                "stopped": res.stopped, "failures": reasons,
-                                "instructions": sorted({s.instruction for s in res.steps})}, elapsed)
-            env.close()
-            episodes = [journal.done[s]["episode"] for s in seeds]
-            seconds = [journal.done[s]["seconds"] for s in seeds]
-            scores = np.array([e["score"] for e in episodes])
-            summary = {
-                "n_episodes": len(episodes), "mean_score": float(scores.mean()),
-                "ci95": float(1.96 * scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
-                "success_rate": float(np.mean([e["success"] for e in episodes])),
-                "mean_steps": float(np.mean([e["steps"] for e in episodes])),
-                "failure_reasons": dict(collections.Counter(r.split(":")[0] for e in episodes for r in e["failures"])),
-            }
-            result = {"task": task, "split": cfg.split, "agent": cfg.agent,
-                      "model": ck.model_cfg.get("name", "model") if ck is not None else cfg.agent,
-                      "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
-                      "checkpoint_sha256": key["checkpoint_sha256"],
-                      "step": ck.extra.get("step") if ck is not None else None, "privileged": bool(policy.privileged),
-                      "summary": summary, "episodes": episodes, "config": config}
-            path = write_json_atomic(result_file, result)
-            journal.remove()
-            if seconds:
-                write_json_atomic(timing_file(result_file), {
-                    "result": result_file.name, "threads": torch.get_num_threads(), "recorded_episodes": n_recorded,
-                    "mean_s": float(np.mean(seconds)), "median_s": float(np.median(seconds)),
-                    "max_s": float(np.max(seconds)), "seconds": [round(t, 3) for t in seconds]})
-            written.append(path)
-            print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
-                  f"success {summary['success_rate']:.2f}, {np.mean(seconds) if seconds else 0:.1f} s per episode -> {path}")
+    backend = check_backend(str(cfg.backend))
+    started = connect(cfg.ray.address, cfg.ray.num_cpus) if backend == "ray" else False
+    try:
+        for ckpt_path, ck in agents:
+            written += _evaluate_checkpoint(cfg, tasks, out_dir, mode, camera, ckpt_path, ck, backend)
+    finally:
+        disconnect(started)
     return written
+
+
+def _evaluate_checkpoint(cfg: DictConfig, tasks: list[str], out_dir: Path, mode: dict, camera: dict,
+                         ckpt_path: Path | None, ck, backend: str) -> list[Path]:
+    """One agent (a checkpoint, or a baseline when ``ck`` is None) on each of ``tasks``."""
+    import torch
+
+    written = []
+    spec = LabelSpec.from_config(mode)
+    sha256 = file_sha256(ckpt_path) if ckpt_path is not None else None  # once, not per task
+    ck_bytes = None
+    if backend == "ray" and ckpt_path is not None:
+        import ray
+
+        ck_bytes = ray.put(ckpt_path.read_bytes())  # the workers need no shared file system
+    for task in tasks:
+        ck_name = ckpt_path.name if ckpt_path is not None else "-"
+        n_demos = ck.extra.get("n_demos") if ck is not None else None
+        result_file = out_dir / result_name(task, cfg.split, cfg.agent, n_demos, ck_name)
+        seeds = episode_seeds(task, str(cfg.split), int(cfg.n_episodes), cfg.get("demo_seeds"))
+        config = OmegaConf.to_container(cfg, resolve=True)
+        key = journal_key(result_file, config, sha256)
+        if cfg.skip_done and holds_episodes(result_file, key, seeds):
+            print(f"{result_file}: already evaluated with this checkpoint and config (skip_done=true): kept")
+            written.append(result_file)
+            continue
+        journal = EpisodeJournal(journal_file(result_file), key)
+        if journal.done:
+            print(f"{journal.path}: {sum(s in journal.done for s in seeds)} of {len(seeds)} episodes already run")
+        setup = EpisodeSetup(task=task, split=str(cfg.split), camera=camera, mode=mode, agent=str(cfg.agent),
+                             random_seed=int(cfg.seed), turn_unreachable=bool(cfg.turn_unreachable),
+                             lift_below_table=bool(cfg.lift_below_table),
+                             privileged_keypoint_count=bool(cfg.privileged_keypoint_count),
+                             privileged_gripper=bool(cfg.privileged_gripper),
+                             trust_checkpoint=bool(cfg.trust_checkpoint), checkpoint_sha256=sha256)
+        n_recorded = min(len(seeds), int(cfg.viz_episodes)) if cfg.save_viz or cfg.save_video else 0
+        todo = [(i, seed) for i, seed in enumerate(seeds) if seed not in journal.done]
+        # Recorded episodes run here, where their pictures are written; with backend=ray the
+        # others go to the cluster.
+        here = todo if backend == "local" else [(i, seed) for i, seed in todo if i < n_recorded]
+        bar = tqdm(total=len(seeds), initial=len(seeds) - len(todo), desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")
+        if here:
+            env, executor, policy = setup.build(ck)
+            for i, seed in here:
+                record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if i < n_recorded else None
+                journal.append(*run_one(env, executor, policy, spec, seed, record, keep_video=bool(cfg.save_video)))
+                bar.update(1)
+            env.close()
+        if backend == "ray":
+            calls = ((setup, ck_bytes, seed) for i, seed in todo if i >= n_recorded)
+            for entry, elapsed in run_ordered(ray_episode, calls):
+                journal.append(entry, elapsed)
+                bar.update(1)
+        bar.close()
+        episodes = [journal.done[s]["episode"] for s in seeds]
+        seconds = [journal.done[s]["seconds"] for s in seeds]
+        scores = np.array([e["score"] for e in episodes])
+        summary = {
+            "n_episodes": len(episodes), "mean_score": float(scores.mean()),
+            "ci95": float(1.96 * scores.std(ddof=1) / np.sqrt(len(scores))) if len(scores) > 1 else 0.0,
+            "success_rate": float(np.mean([e["success"] for e in episodes])),
+            "mean_steps": float(np.mean([e["steps"] for e in episodes])),
+            "failure_reasons": dict(collections.Counter(r.split(":")[0] for e in episodes for r in e["failures"])),
+        }
+        result = {"task": task, "split": cfg.split, "agent": cfg.agent,
+                  "model": ck.model_cfg.get("name", "model") if ck is not None else cfg.agent,
+                  "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
+                  "checkpoint_sha256": key["checkpoint_sha256"],
+                  "step": ck.extra.get("step") if ck is not None else None, "privileged": setup.privileged,
+                  "summary": summary, "episodes": episodes, "config": config}
+        path = write_json_atomic(result_file, result)
+        journal.remove()
+        if seconds:
+            write_json_atomic(timing_file(result_file), {
+                "result": result_file.name, "backend": backend, "recorded_episodes": n_recorded,
+                # a Ray worker runs one thread beside others (the recorded episodes ran here, on cfg.threads)
+                "threads": 1 if backend == "ray" else torch.get_num_threads(),
+                "mean_s": float(np.mean(seconds)), "median_s": float(np.median(seconds)),
+                "max_s": float(np.max(seconds)), "seconds": [round(t, 3) for t in seconds]})
+        written.append(path)
+        log_results(out_dir.parent, [path])  # to the run's MLflow run, when its training started one
+        print(f"{task} {cfg.split} {cfg.agent} {ck_name}: score {summary['mean_score']:.1f} +- {summary['ci95']:.1f}, "
+              f"success {summary['success_rate']:.2f}, {np.mean(seconds) if seconds else 0:.1f} s per episode -> {path}")
+    return written
+
+
+@dataclass
+class EpisodeSetup:
+    """What a process needs to run one task's episodes for one agent: a Ray worker builds it once
+    (:func:`ray_episode`) and keeps it for the next seeds."""
+
+    task: str
+    split: str
+    camera: dict
+    mode: dict
+    agent: str                  # model | random | oracle | oracle_labels
+    random_seed: int
+    turn_unreachable: bool
+    lift_below_table: bool
+    privileged_keypoint_count: bool
+    privileged_gripper: bool
+    trust_checkpoint: bool
+    checkpoint_sha256: str | None
+
+    @property
+    def privileged(self) -> bool:
+        """Whether the agent reads simulator state at test time (the oracles, ``privileged_*``)."""
+        if self.agent == "model":
+            return self.privileged_keypoint_count or self.privileged_gripper
+        return self.agent != "random"
+
+    def build(self, ck) -> tuple:
+        """-> (env, executor, policy) for checkpoint ``ck`` (None for the baselines)."""
+        env = make_task(self.task, split=self.split, camera=self.camera)
+        env.reset(seed=0)
+        executor = Executor(env, turn_unreachable=self.turn_unreachable, lift_below_table=self.lift_below_table)
+        spec = LabelSpec.from_config(self.mode)
+        if ck is not None:
+            policy = ModelPolicy(ck.model, spec, self.mode, privileged_keypoint_count=self.privileged_keypoint_count,
+                                 privileged_gripper=self.privileged_gripper)
+        elif self.agent == "random":
+            policy = RandomPolicy(spec, self.mode, seed=self.random_seed)
+        else:
+            policy = OraclePolicy(spec if self.agent == "oracle_labels" else None, self.mode)
+        return env, executor, policy
+
+
+def run_one(env, executor, policy, spec: LabelSpec, seed: int, record: "_Recorder | None" = None,
+            keep_video: bool = False) -> tuple[dict, float]:
+    """Episode ``seed`` of ``policy`` (through ``record`` when its pictures are kept).
+    -> (its journal entry, seconds)."""
+    if hasattr(policy, "reseed"):
+        policy.reseed(seed)
+    start = time.perf_counter()
+    res = run_episode(env, executor, spec.heightmap, record or policy, seed, keep_observations=record is not None and keep_video)
+    elapsed = time.perf_counter() - start
+    if record is not None:
+        record.finish(res, env)
+    reasons = res.failures
+    if not res.success and res.stopped == "max_steps":
+        reasons = reasons + ["timeout"]
+    return {"seed": seed, "score": 100 * res.reward, "success": res.success, "steps": len(res.steps),
+            "stopped": res.stopped, "failures": reasons, "instructions": sorted({s.instruction for s in res.steps})}, elapsed
+
+
+_WORKER: dict = {}
+
+
+def ray_episode(setup: EpisodeSetup, checkpoint: bytes | None, seed: int) -> tuple[dict, float]:
+    """One Ray task (:mod:`cliport6d.cluster`): :func:`run_one` in this worker's simulator and
+    policy, built on its first task of ``setup`` from the checkpoint's bytes (sent by the driver)."""
+    if _WORKER.get("setup") != setup:
+        if "env" in _WORKER:
+            _WORKER["env"].close()
+        cpu.configure(1)
+        ck = None
+        if checkpoint is not None:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = Path(tmp) / "checkpoint.pt"
+                path.write_bytes(checkpoint)
+                ck = load_checkpoint(path, mode_cfg=setup.mode, trust=setup.trust_checkpoint)
+        env, executor, policy = setup.build(ck)
+        _WORKER.update(setup=setup, env=env, executor=executor, policy=policy, spec=LabelSpec.from_config(setup.mode))
+    return run_one(_WORKER["env"], _WORKER["executor"], _WORKER["policy"], _WORKER["spec"], seed)
 
 
 class _Recorder:

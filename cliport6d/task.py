@@ -20,9 +20,9 @@ from typing import Iterable, Mapping, Sequence
 import torch
 
 from cliport6d.actions import KeypointSequence
+from cliport6d.paths import CONFIG_DIR, TASKS_DIR
 from cliport6d.sim.scene import TabletopEnv
 
-TASKS_DIR = Path(__file__).resolve().parents[1] / "tasks"
 
 # ---- seeds: disjoint per split -------------------------------------------------------------------
 # Episode i of a split uses seed SPLIT_SEED_OFFSET[split] + i; ranges never overlap for i < 10^7.
@@ -170,7 +170,7 @@ def make_task(name: str, split: str = "train", task_dirs: Sequence[str | Path] =
     return gym.make(name, split=split, **kwargs)
 
 
-TASK_GROUPS_FILE = Path(__file__).resolve().parents[1] / "configs" / "task_groups.yaml"
+TASK_GROUPS_FILE = CONFIG_DIR / "task_groups.yaml"
 
 
 def expand_tasks(task: str | Sequence[str], task_dirs: Sequence[str | Path] = ()) -> list[str]:

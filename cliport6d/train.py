@@ -35,6 +35,7 @@ from cliport6d.overrides import check_types
 from cliport6d.runlock import run_lock
 from cliport6d.sim.cameras import CONFIG_DIR
 from cliport6d.task import expand_tasks
+from cliport6d.tracking import TrainingLog, check_loggers
 
 
 class _LossModule(torch.nn.Module):
@@ -171,7 +172,7 @@ def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoData
 # train.yaml keys a resumed run may change: where files are, how long and how often this process
 # works, what it logs; everything else decides the weights, so a resume that changes it is refused.
 RESUMABLE_KEYS = ("resume", "trust_checkpoint", "stop_at", "time_limit_min", "train_minutes", "log_every", "val_every",
-                  "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level")
+                  "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level", "logger")
 
 
 def check_resume_config(stored: dict | None, current: dict, where: Path) -> None:
@@ -208,6 +209,7 @@ def train(cfg: DictConfig) -> Path:
     folder's lock (:func:`cliport6d.runlock.run_lock`) throughout: one training per folder."""
     check_types(cfg, CONFIG_DIR / "train.yaml")
     check_weights(cfg.model)  # a missing pretrained encoder stops here, before demos are read
+    check_loggers(cfg.logger)
     cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
     rank, world = _dist()
     with run_lock(cfg.run_dir) if rank == 0 else contextlib.nullcontext():
@@ -252,17 +254,14 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     if world > 1:
         net = torch.nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
 
-    writer = None
+    log = None
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
         write_text_atomic(run / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
-        from torch.utils.tensorboard import SummaryWriter
-
         # A killed run logged steps after the checkpoint this one starts from (a fresh start: step 0);
-        # they are logged again below, so drop them from metrics.jsonl and hide them in TensorBoard
-        # (purge_step: events at that step or later in older event files).
+        # they are logged again below, so drop them from metrics.jsonl and hide them in TensorBoard.
         _truncate_metrics(run / "metrics.jsonl", start)
-        writer = SummaryWriter(str(run / "tb"), purge_step=start + 1)
+        log = TrainingLog(run, cfg.logger, start, OmegaConf.to_container(cfg, resolve=True), resume=bool(cfg.resume))
     metrics_path = run / "metrics.jsonl"
     t_start = time.perf_counter()
 
@@ -315,16 +314,13 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
                 logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
                         "steps_per_s": rate,
                         **{f"loss/{k}": float(v) for k, v in parts.items()}}
-                for k, v in logs.items():
-                    if k != "step":
-                        writer.add_scalar(f"train/{k}", v, done)
+                log.scalars("train", {k: v for k, v in logs.items() if k != "step"}, done)
                 _append_jsonl(metrics_path, logs)
                 bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
             if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
                 val_losses = validation_loss(model, val, int(cfg.batch_size), device)
                 model.train()
-                for k, v in val_losses.items():
-                    writer.add_scalar(f"val/{k}", v, done)
+                log.scalars("val", val_losses, done)
                 _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
         # time_limit_min: this process's minutes (a job's limit); train_minutes: the run's, across
         # resumes. Rank 0's clock decides for every rank, which must stop after the same step.
@@ -341,8 +337,8 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
             if rank == 0:
                 print(f"time_limit_min={cfg.time_limit_min} reached after step {done}; resume=true continues")
             break
-    if writer is not None:
-        writer.close()
+    if log is not None:
+        log.close()
     if world > 1:
         torch.distributed.destroy_process_group()
     return run

@@ -9,7 +9,11 @@ task: put-blocks-in-bowls-seen-colors
 split: train
 n: 10
 data_dir: data
-workers: 1
+workers: 1            # processes on this machine (backend=local)
+backend: local        # local | ray: one Ray task per seed, the episodes written here (cliport6d/cluster.py)
+ray:
+  address: null       # null: a local Ray instance; auto: the cluster `ray start` joined on this machine; HOST:PORT: its head
+  num_cpus: null      # the local Ray instance's CPUs (null: every core)
 save_views: false     # also store each camera's rgb / depth / seg (large)
 task_dirs: []         # extra folders of user task files
 

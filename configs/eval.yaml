@@ -17,12 +17,17 @@ skip_done: false      # true: keep a result JSON already written for this checkp
 run_dir: runs/${agent}
 seed: 0               # the random agent's seed
 threads: null
+backend: local        # local: episodes in this process | ray: one Ray task per seed, results written here (cliport6d/cluster.py)
+ray:
+  address: null       # null: a local Ray instance; auto: the cluster `ray start` joined on this machine; HOST:PORT: its head
+  num_cpus: null      # the local Ray instance's CPUs (null: every core)
 save_viz: false       # pick heatmap and place volume PNGs for each step
 save_3d: true         # with save_viz: each step's point cloud and keypoints (page 3D view, PLY files)
 save_video: false     # GIF of the front camera at each decision point
 viz_episodes: 3       # how many episodes get pictures
 video_camera: front
 turn_unreachable: true   # an action with a pose no posture reaches runs turned a half turn about its tool axes, if that reaches (cliport6d/sim/robot.py)
+lift_below_table: false  # true: a keypoint whose TCP is below the table top (refused as unreachable) runs at the table top (cliport6d/sim/robot.py)
 # VLMbench's protocol reads the oracle at test time; these are privileged and marked in reports.
 privileged_keypoint_count: false
 privileged_gripper: false

@@ -23,6 +23,7 @@ stop_at: null         # end this process after this step (split a run into time-
 time_limit_min: null  # or after this many minutes of training in this process (a checkpoint is written)
 train_minutes: null   # the run's training budget, counted across resumes: no step starts after it
 log_every: 10
+logger: [tensorboard] # and/or mlflow: MLFLOW_TRACKING_URI, else RUN/mlflow.db (cliport6d/tracking.py)
 val_every: 100        # 0 disables validation
 save_every: 100
 device: auto          # auto | cpu | cuda

@@ -1,34 +1,6 @@
-"""Learning curves of training runs: val score per checkpoint, training and val losses, against
-steps and minutes.
+"""Learning curves of training runs: val score per checkpoint, training and val losses, against Usage: cliport6d/cli/curves.py (installed as ``cliport6d-curves``)."""
 
-    .venv/bin/python scripts/curves.py RUN [RUN ...]      # writes RUN/learning_curves.png each
-    .venv/bin/python scripts/curves.py RUN [RUN ...] --together OUT.png [--labels A B ...]
-                                                          # the runs side by side on one figure
-"""
-
-from __future__ import annotations
-
-import argparse
-
-from cliport6d.curves import plot_run, plot_runs
-
-
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("runs", nargs="+")
-    ap.add_argument("--together", default=None, help="one PNG with every run (val score and loss by minutes and samples)")
-    ap.add_argument("--labels", nargs="*", default=None, help="--together: a label per run (default: the folders)")
-    ap.add_argument("--title", default=None)
-    args = ap.parse_args()
-    if args.together is None:
-        for run in args.runs:
-            print(plot_run(run))
-        return
-    labels = args.labels or args.runs
-    if len(labels) != len(args.runs):
-        ap.error(f"--labels gives {len(labels)} labels for {len(args.runs)} runs")
-    print(plot_runs(dict(zip(labels, args.runs)), args.together, args.title))
-
+from cliport6d.cli.curves import main
 
 if __name__ == "__main__":
     main()

@@ -1,32 +1,6 @@
-"""Generate oracle demonstrations: one compressed HDF5 file per successful episode.
+"""Generate oracle demonstrations: one compressed HDF5 file per successful episode. Usage: cliport6d/cli/demos.py (installed as ``cliport6d-demos``)."""
 
-    .venv/bin/python scripts/demos.py task=put-blocks-in-bowls-seen-colors split=train n=100 data_dir=DIR [workers=2]
-
-Resumes after an interruption (existing episodes kept, failed seeds not retried) and prints how many
-seeds failed and why.
-"""
-
-from __future__ import annotations
-
-import hydra
-from omegaconf import DictConfig, OmegaConf
-
-from cliport6d.sim.cameras import CONFIG_DIR
-
-
-@hydra.main(config_path=str(CONFIG_DIR), config_name="demos", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    from cliport6d.data.generate import DemoJob, generate
-
-    job = DemoJob(task=cfg.task, split=cfg.split, data_dir=str(cfg.data_dir),
-                  mode=OmegaConf.to_container(cfg.mode, resolve=True), camera=OmegaConf.to_container(cfg.camera, resolve=True),
-                  save_views=bool(cfg.save_views), task_dirs=tuple(cfg.task_dirs))
-    report = generate(job, int(cfg.n), workers=int(cfg.workers))
-    print(f"{cfg.task}-{cfg.split}: {report.existing} episodes already there, {report.written} written, "
-          f"{len(report.failed)} seeds failed")
-    for why, count in report.reasons().most_common():
-        print(f"  {count} x {why}")
-
+from cliport6d.cli.demos import main
 
 if __name__ == "__main__":
     main()

@@ -5,8 +5,9 @@
 #      load the HTML evaluation browser in, headless).
 #   2. Mesa >= 25 lavapipe from bookworm-backports, unpacked into .deps/mesa with its own ICD json,
 #      only when no GPU Vulkan driver is present (SAPIEN rejects bookworm's Mesa 22.3).
-#   3. .venv/ with `pip install -e .[dev,objects]` under scripts/constraints.txt (objects: LIBERO's
-#      household meshes, ~360 MB, installed as regular wheels as their README asks).
+#   3. .venv/ with `pip install -e .[dev,objects,cluster,tracking]` under scripts/constraints.txt (objects: LIBERO's
+#      household meshes, ~360 MB, installed as regular wheels as their README asks; cluster: ray;
+#      tracking: mlflow).
 # A second run checks stamps and returns in about a second.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -91,7 +92,7 @@ fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   log "installing cliport6d into .venv (first time: several minutes; torch is large)"
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -c scripts/constraints.txt -e ".[dev,objects]"
+  .venv/bin/python -m pip install -q -c scripts/constraints.txt -e ".[dev,objects,cluster,tracking]"
   echo "$want" >"$stamp"
 fi
 log "ready (.venv/bin/python)"

@@ -1,28 +1,6 @@
-"""Train a policy on demonstrations.
+"""Train a policy on demonstrations. Usage: cliport6d/cli/train.py (installed as ``cliport6d-train``)."""
 
-    .venv/bin/python scripts/train.py task=put-blocks-in-bowls-seen-colors model=cliport mode=planar \
-        n_demos=10 steps=1000 data_dir=DIR run_dir=RUN [resume=true]
-    torchrun --nproc_per_node=N scripts/train.py ...     # multi-GPU (DDP); one process on a CPU
-
-The run folder gets config.yaml (resolved), checkpoints/ (every save_every steps and last.pt),
-metrics.jsonl and TensorBoard logs in tb/.
-"""
-
-from __future__ import annotations
-
-import hydra
-from omegaconf import DictConfig
-
-from cliport6d.sim.cameras import CONFIG_DIR
-
-
-@hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
-def main(cfg: DictConfig) -> None:
-    from cliport6d.train import train
-
-    run = train(cfg)
-    print(f"run folder: {run.resolve()}")
-
+from cliport6d.cli.train import main
 
 if __name__ == "__main__":
     main()

@@ -593,6 +593,31 @@ def test_language_input_trains_and_reads_the_sentence(variant):
     assert maps.shape == (2, 3, 16, 8) and not torch.allclose(maps, net.match(x, lang.flip(0)))
 
 
+def test_language_roles_pool_each_sentence_alone_and_train(base_cfg):
+    """language_roles: each role pools one sentence's own token states (padding in a batch changes
+    nothing), the loss trains the role queries, and roles: 0 builds the weights of a config that
+    predates the key (old checkpoints keep their model)."""
+    with pytest.raises(ModelConfigError, match="language_roles pools the instruction's token states"):
+        build_model(dict(base_cfg, fusion=dict(base_cfg["fusion"], language_roles=2)), PLANAR)  # CLIP's text tower
+    cfg = small(model_yaml("transporter_lang_cpu_sixdof"))
+    model = build_model(dict(cfg, fusion=dict(cfg["fusion"], language_roles=2)), SIXDOF)
+    texts = ["pick up the red cube and put it in the green area", "pick up the green cube and put it in the red area", "stack"]
+    tokens, mask = model.language.tokens(texts)
+    assert tokens.shape == (3, mask.shape[1], 384) and mask[2].sum() < mask[0].sum() == mask.shape[1]
+    together = model.roles(tokens, mask)
+    assert together.shape == (3, 2 * 384)
+    assert torch.allclose(together[2:], model.roles(*model.language.tokens(texts[2:])), atol=1e-6)
+    assert torch.allclose(together[0].view(2, 384).norm(dim=1), torch.ones(2))
+    total, _ = model.loss(make_batch(model, 2, 3))
+    total.backward()
+    assert torch.isfinite(total) and model.roles.query.grad.abs().sum() > 0
+
+    before = copy.deepcopy(cfg)
+    del before["fusion"]["language_roles"]
+    a, b = build_model(cfg, SIXDOF).state_dict(), build_model(before, SIXDOF).state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
 def test_language_match_learns_which_pixels_a_word_names():
     """LanguageMatch alone, trained on scenes of coloured pixels with one word per colour, ranks the
     named colour's pixels above all others on new scenes, and another colour's when given that

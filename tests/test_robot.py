@@ -123,3 +123,17 @@ def test_an_unreachable_pose_is_executed_turned_a_half_turn(executor):
     # a reachable action is executed as given
     easy = KeypointSequence((Keypoint.from_euler([-0.05, -0.15, 0.1], (0.0, 0.0, 0.3), approach=0.0),))
     assert executor._turned_if_unreachable(easy) is easy
+
+
+def test_a_keypoint_below_the_table_top_is_lifted_to_it():
+    """lift_below_table: a keypoint the planner would refuse as below the table top runs at the
+    table top, on the same x, y and orientation; others, and any without the planner's table, stay."""
+    from types import SimpleNamespace
+
+    turned = Keypoint.from_euler([0.1, 0.2, -0.012], [0.0, 0.3, 1.0], gripper=1.0)
+    action = KeypointSequence((turned, Keypoint([0.1, 0.2, -0.003]), Keypoint([0.3, 0.1, 0.2])))
+    lifted = Executor._lifted_to_table(SimpleNamespace(plan_table=True), action)
+    assert [float(kp.position[2]) for kp in lifted] == [0.0, -0.003, 0.2]
+    assert lifted[0].position[:2].tolist() == [0.1, 0.2] and lifted[0].gripper == 1.0
+    assert np.allclose(lifted[0].quat, turned.quat) and lifted[1] is action[1] and lifted[2] is action[2]
+    assert Executor._lifted_to_table(SimpleNamespace(plan_table=False), action) is action

@@ -25,12 +25,12 @@ def data_dir(tmp_path_factory):
     return d
 
 
-def cfg(data_dir, run_dir, steps, resume=False, stop_at=None):
+def cfg(data_dir, run_dir, steps, resume=False, stop_at=None, *extra):
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return compose("train", overrides=[
             f"task={TASK}", "model=tiny", "mode=planar_tiny", "n_demos=2", f"steps={steps}", "val_every=0",
             "save_every=2", "log_every=1", f"data_dir={data_dir}", f"run_dir={run_dir}", f"resume={str(resume).lower()}", f"stop_at={'null' if stop_at is None else stop_at}",
-            "optim.schedule=cosine", "optim.warmup_steps=1"])
+            "optim.schedule=cosine", "optim.warmup_steps=1", *extra])
 
 
 def weights(run_dir, name="last.pt"):

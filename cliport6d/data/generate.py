@@ -15,6 +15,7 @@ from typing import Any, Iterator, Mapping
 
 from tqdm import tqdm
 
+from cliport6d.cluster import check_backend, connect, disconnect, run_ordered
 from cliport6d.data.episodes import EpisodeFileError, check_episode, episode_path, write_episode
 from cliport6d.data.labels import LabelSpec, encode
 from cliport6d.io import write_json_atomic
@@ -58,8 +59,9 @@ def _setup(job: DemoJob) -> None:
     _WORKER.update(job=job, env=env, executor=Executor(env), spec=LabelSpec.from_config(job.mode))
 
 
-def _run(index: int) -> tuple[int, int, str | None]:
-    """Run episode ``index`` of the split; write it if the oracle succeeds. -> (index, seed, failure)."""
+def _episode(index: int) -> tuple[int, int, str | None, dict | None]:
+    """Run episode ``index`` of the split in this process's simulator (:func:`_setup`).
+    -> (index, seed, failure or None, the episode file's contents when the oracle succeeded)."""
     from cliport6d.rollout import oracle_act, run_episode
 
     job: DemoJob = _WORKER["job"]
@@ -69,10 +71,10 @@ def _run(index: int) -> tuple[int, int, str | None]:
     try:
         res = run_episode(env, _WORKER["executor"], spec.heightmap, oracle_act, seed, keep_observations=job.save_views)
     except Exception as e:  # a crash in one seed must not end the run; it is reported instead
-        return index, seed, f"error:{type(e).__name__}: {e}"
+        return index, seed, f"error:{type(e).__name__}: {e}", None
     if not res.success:
         why = res.failures[-1] if res.failures else f"reward {res.reward:.2f} after {len(res.steps)} steps ({res.stopped})"
-        return index, seed, why
+        return index, seed, why, None
     steps = []
     for s in res.steps:
         views = None
@@ -80,10 +82,28 @@ def _run(index: int) -> tuple[int, int, str | None]:
             views = {n: {"rgb": v.rgb, "depth": v.depth, "seg": v.seg} for n, v in s.observation.views.items()}
         steps.append({"topdown": s.topdown, "instruction": s.instruction, "reward": s.reward,
                       "keypoints": encode(s.action, spec), "views": views})
-    write_episode(episode_path(job.data_dir, job.task, job.split, seed), task=job.task, split=job.split, seed=seed,
-                  label_spec=spec, config={"mode": job.mode, "camera": job.camera}, info=env.unwrapped.episode_info(),
-                  steps=steps, reward=res.reward)
-    return index, seed, None
+    return index, seed, None, dict(task=job.task, split=job.split, seed=seed, label_spec=spec,
+                                   config={"mode": job.mode, "camera": job.camera}, info=env.unwrapped.episode_info(),
+                                   steps=steps, reward=res.reward)
+
+
+def _write(job: DemoJob, episode: dict) -> None:
+    write_episode(episode_path(job.data_dir, job.task, job.split, episode["seed"]), **episode)
+
+
+def _run(index: int) -> tuple[int, int, str | None]:
+    """Run episode ``index`` and write it if the oracle succeeded (one process or a pool's worker)."""
+    index, seed, why, episode = _episode(index)
+    if episode is not None:
+        _write(_WORKER["job"], episode)
+    return index, seed, why
+
+
+def _ray_episode(job: DemoJob, index: int) -> tuple[int, int, str | None, dict | None]:
+    """One Ray task: :func:`_episode` in this worker's simulator, built on its first task."""
+    if _WORKER.get("job") != job:
+        _setup(job)
+    return _episode(index)
 
 
 def _candidates(job: DemoJob, failed: Mapping[int, str], report: DemoReport, n: int, spec: LabelSpec) -> Iterator[int]:
@@ -108,8 +128,13 @@ def _candidates(job: DemoJob, failed: Mapping[int, str], report: DemoReport, n: 
         i += 1
 
 
-def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 4) -> DemoReport:
-    """Make ``n`` successful episodes of ``job`` (counting those already on disk)."""
+def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 4, backend: str = "local",
+             ray_address: str | None = None, ray_cpus: int | None = None) -> DemoReport:
+    """Make ``n`` successful episodes of ``job`` (counting those already on disk): in this process
+    (``workers=1``), a pool of ``workers`` processes, or (``backend="ray"``) one Ray task per seed on
+    the cluster at ``ray_address`` (None: a local Ray instance with ``ray_cpus`` CPUs) whose
+    episodes this process writes (:mod:`cliport6d.cluster`). Every backend writes the same
+    episodes."""
     spec = LabelSpec.from_config(job.mode)
     out_dir = Path(job.data_dir) / f"{job.task}-{job.split}"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -131,7 +156,19 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
             failed[str(seed)] = why
             write_json_atomic(failed_file, dict(sorted(failed.items())))
 
-    if need > 0:
+    if need > 0 and check_backend(backend) == "ray":
+        started = connect(ray_address, ray_cpus)
+        try:
+            # in seed order, so that the episodes kept are those one process keeps
+            for index, seed, why, episode in run_ordered(_ray_episode, ((job, i) for i in todo)):
+                if episode is not None:
+                    _write(job, episode)
+                record(index, seed, why)
+                if report.written >= need:
+                    break
+        finally:
+            disconnect(started)
+    elif need > 0:
         if workers <= 1:
             _setup(job)
             for i in todo:

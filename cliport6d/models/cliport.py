@@ -36,6 +36,7 @@ from cliport6d.models.config import Settings
 from cliport6d.models.decoder import KeypointDecoder, Scene, Step
 from cliport6d.models.encoders import OpenClipCache, SentenceEncoder, build_language, build_visual
 from cliport6d.models.errors import InputShapeError
+from cliport6d.models.fusion import LanguageRoles
 from cliport6d.models.heads import PoseHeads
 from cliport6d.models.losses import keypoint_losses
 from cliport6d.models.streams import SEMANTIC, ClipFeatures, StreamNet
@@ -119,7 +120,8 @@ class CLIPort6D(nn.Module):
         n_yaw = self.n_rotations if heads["pick_yaw"] else 0
         kd = cfg["transport"]["kernel_dim"]
         vis = (self.visual.out_channels, self.visual.skip_channels) if self.visual is not None else None
-        lang_dim = self.language.dim if self.language is not None else None
+        roles = int(cfg["fusion"]["language_roles"])
+        lang_dim = self.language.dim * (1 + roles) if self.language is not None else None
         z_range = self.spec.z_range
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed + 1)
@@ -137,6 +139,8 @@ class CLIPort6D(nn.Module):
                 if settings.any_pose_head else None
             )
             self.decoder = KeypointDecoder(attention, transport, pose_heads, self.max_keypoints, self.n_rotations)
+            # after the decoder, so that a model without roles draws the same initial weights as before
+            self.roles = LanguageRoles(self.language.dim, roles) if roles else None
         # oneDNN and cuDNN convolutions are fastest on NHWC; conv weights carry the format forward.
         self.to(memory_format=torch.channels_last)
         self.train()
@@ -214,6 +218,8 @@ class CLIPort6D(nn.Module):
         if self.language is not None:
             texts = [""] * b if inputs["blank_instruction"] else [str(t) for t in instruction]  # vision-only ablation
             lang = self.language(texts)
+            if self.roles is not None:  # the sentence embedding, then each role's pooled tokens
+                lang = torch.cat([lang, self.roles(*self.language.tokens(texts))], dim=1)
         rgbd = rgbd.contiguous(memory_format=torch.channels_last)
         with self._autocast():
             clip = self._clip(rgbd[:, :3])

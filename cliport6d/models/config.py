@@ -49,7 +49,7 @@ _SECTIONS = {
     "loss_weights": set(LOSS_TERMS),
 }
 # Keys added after checkpoints were written -> the value that builds the model those checkpoints hold.
-LATER_KEYS = {"fusion": {"language_input": 0}}
+LATER_KEYS = {"fusion": {"language_input": 0, "language_roles": 0}}
 
 
 def with_later_keys(model_cfg: Mapping[str, Any]) -> dict:
@@ -196,6 +196,12 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
         if SEMANTIC in streams or "language" not in m or m["language"]["encoder"] == "none":
             raise ModelConfigError("model.fusion.language_input feeds the sentence into a one-stream spatial model's "
                                    f"input; it needs streams [spatial] and a language encoder (streams = {streams})")
+    roles = m["fusion"]["language_roles"]
+    if roles != 0:
+        _positive_int(roles, "model.fusion.language_roles (or 0)")
+        if "language" not in m or m["language"]["encoder"] not in ("minilm", "transformers"):
+            raise ModelConfigError("model.fusion.language_roles pools the instruction's token states; it needs "
+                                   "language.encoder minilm or transformers")
     if m["lateral"] and set(streams) != set(STREAMS):
         raise ModelConfigError(f"model.lateral needs both streams (spatial -> semantic); model.streams = {streams}")
     _positive_int(m["crop_size"], "model.crop_size")

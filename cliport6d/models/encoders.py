@@ -310,11 +310,15 @@ class MeanPooledText(nn.Module):
         self.dim: int = int(model.config.hidden_size)
 
     def forward(self, texts: Sequence[str]) -> torch.Tensor:
+        hidden, mask = self.token_states(texts)
+        m = mask.unsqueeze(-1).to(hidden.dtype)
+        return F.normalize((hidden * m).sum(1) / m.sum(1).clamp_min(1.0), dim=-1)
+
+    def token_states(self, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        """-> (last hidden states (B, T, D), attention mask (B, T) bool) of the padded batch."""
         device = next(self.model.parameters()).device
         batch = self.tokenizer(list(texts), padding=True, truncation=True, return_tensors="pt").to(device)
-        hidden = self.model(**batch).last_hidden_state
-        mask = batch["attention_mask"].unsqueeze(-1).to(hidden.dtype)
-        return F.normalize((hidden * mask).sum(1) / mask.sum(1).clamp_min(1.0), dim=-1)
+        return self.model(**batch).last_hidden_state, batch["attention_mask"].bool()
 
 
 # ------------------------------------------------------------------------------------------------
@@ -401,6 +405,7 @@ class SentenceEncoder(nn.Module):
         self.encoder, self.frozen, self.cache_size = encoder, frozen, cache_size
         self.dim: int = encoder.dim
         self._cache: dict[str, torch.Tensor] = {}
+        self._tokens: dict[str, torch.Tensor] = {}
 
     def forward(self, texts: Sequence[str]) -> torch.Tensor:
         if not self.frozen:
@@ -414,6 +419,30 @@ class SentenceEncoder(nn.Module):
         device = next(self.encoder.parameters()).device
         return torch.stack([self._cache[t] for t in texts]).to(device)
 
+    def tokens(self, texts: Sequence[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each sentence's token states, padded: ``(B, T, D)`` float32 and a ``(B, T)`` bool mask
+        (encoders with token states: minilm, transformers). Remembered like the embeddings when
+        frozen; each sentence is encoded alone, so its states never depend on its batch-mates."""
+        if not hasattr(self.encoder, "token_states"):
+            raise ModelConfigError(f"{type(self.encoder).__name__} gives no token states; model.fusion.language_roles "
+                                   f"needs language.encoder minilm or transformers")
+        if not self.frozen:
+            hidden, mask = self.encoder.token_states(texts)
+            return hidden.float(), mask
+        missing = sorted({t for t in texts if t not in self._tokens})
+        if len(self._tokens) + len(missing) > self.cache_size:
+            self._tokens.clear()
+        with torch.no_grad():
+            for text in missing:
+                self._tokens[text] = self.encoder.token_states([text])[0].float()[0]
+        device = next(self.encoder.parameters()).device
+        states = [self._tokens[t] for t in texts]
+        mask = torch.zeros(len(states), max(len(x) for x in states), dtype=torch.bool, device=device)
+        for i, x in enumerate(states):
+            mask[i, :len(x)] = True
+        return torch.nn.utils.rnn.pad_sequence(states, batch_first=True).to(device), mask
+
     def _load_from_state_dict(self, *args: Any, **kwargs: Any) -> None:
         self._cache.clear()  # new weights: remembered embeddings are stale
+        self._tokens.clear()
         super()._load_from_state_dict(*args, **kwargs)

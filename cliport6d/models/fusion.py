@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn as nn
+import torch.nn.functional as F
 
 from cliport6d.models.blocks import Conv2d
 
@@ -91,3 +92,26 @@ class LanguageMatch(nn.Module):
         e = self.embed(x)
         q = self.query(lang).to(e.dtype).view(-1, self.k, self.dim)
         return torch.einsum("nchw,nkc->nkhw", e, q) * self.dim ** -0.5
+
+
+class LanguageRoles(nn.Module):
+    """``k`` learned queries over the instruction's token states, each pooling the tokens it
+    attends to: ``forward(tokens (N, T, D), mask (N, T) bool) -> (N, k * D)``, each of the ``k``
+    parts unit length (as the mean-pooled sentence embedding is). Padding tokens get no weight.
+
+    Why: a mean over tokens keeps little of which word plays which part, so "pick up the red cube
+    and put it in the green area" and its colour-swapped twin embed almost alike, and the maps read
+    from it cannot tell the object's colour from the target's (pick-cube placed into the wrong
+    area half the time, docs/experiments.md). A contextual encoder's token states do differ by
+    role ("red" before "cube" vs. before "area"); a query can learn to pick out one role's word.
+    """
+
+    def __init__(self, dim: int, k: int) -> None:
+        super().__init__()
+        self.k, self.dim = k, dim
+        self.query = nn.Parameter(torch.randn(k, dim) * dim ** -0.5)
+
+    def forward(self, tokens: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        scores = torch.einsum("ntd,kd->nkt", tokens, self.query) * self.dim ** -0.5
+        weights = scores.masked_fill(~mask[:, None, :], float("-inf")).softmax(-1)
+        return F.normalize(torch.einsum("nkt,ntd->nkd", weights, tokens), dim=-1).flatten(1)

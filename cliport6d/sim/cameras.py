@@ -14,15 +14,14 @@ Frame conventions of a :class:`CameraView`:
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 import sapien
 
 from cliport6d.geometry import Pose, euler_to_quat
+from cliport6d.paths import CONFIG_DIR
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 
 # SAPIEN's OpenGL camera frame (x right, y up, z backward) -> OpenCV (x right, y down, z forward).
 GL_TO_CV = np.diag([1.0, -1.0, -1.0, 1.0])

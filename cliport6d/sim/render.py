@@ -13,8 +13,10 @@ import json
 import os
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-LAVAPIPE_ICD = REPO_ROOT / ".deps" / "mesa" / "lvp_icd.json"
+from cliport6d.paths import SOURCE_ROOT
+
+# scripts/setup.sh unpacks lavapipe in the checkout; an installed wheel finds it only through VK_ICD_FILENAMES
+LAVAPIPE_ICD = SOURCE_ROOT / ".deps" / "mesa" / "lvp_icd.json"
 SYSTEM_ICD_DIRS = (Path("/usr/share/vulkan/icd.d"), Path("/etc/vulkan/icd.d"))
 GPU_VENDORS = ("nvidia", "radeon", "intel", "amd")
 

@@ -104,10 +104,14 @@ class Executor:
             pose no posture reaches and the turned one has none (:meth:`_turned_if_unreachable`).
             Off by default so that demonstrations are made exactly as before; evaluation turns it
             on (``turn_unreachable`` in configs/eval.yaml).
+        lift_below_table: run a keypoint whose TCP lies below the table top (refused by
+            :meth:`_unreachable`) at the table top instead (:meth:`_lifted_to_table`). Off by
+            default, as ``turn_unreachable``; ``lift_below_table`` in configs/eval.yaml.
     """
 
     def __init__(self, env, gripper_steps: int = 12, joint_speed: float = 0.9, ik_seeds: int = 20,
-                 plan_table: bool = True, rrt_time: float = _RRT_TIME, turn_unreachable: bool = False):
+                 plan_table: bool = True, rrt_time: float = _RRT_TIME, turn_unreachable: bool = False,
+                 lift_below_table: bool = False):
         import mplib
 
         self.env = env
@@ -117,6 +121,7 @@ class Executor:
         self.rrt_time = float(rrt_time)
         self.plan_table = plan_table
         self.turn_unreachable = turn_unreachable
+        self.lift_below_table = lift_below_table
         agent = self.base.agent
         robot = agent.robot
         self.planner = mplib.Planner(
@@ -264,6 +269,16 @@ class Executor:
             return action
         turned = KeypointSequence(tuple(kp.with_(quat=quat_multiply(kp.quat, _HALF_TURN_Z)) for kp in action))
         return turned if reachable(turned) else action
+
+    def _lifted_to_table(self, action: KeypointSequence) -> KeypointSequence:
+        """``action`` with every keypoint whose TCP :meth:`_unreachable` refuses as below the table
+        top raised to the table top (z = 0), the nearest height the planner takes. A learned z head
+        aims a grasp at an object lying on the table a centimetre or so off, and the half below the
+        table made a 6-DoF policy's grasp fail outright (drop-pen, docs/experiments.md)."""
+        if not self.plan_table:
+            return action
+        return KeypointSequence(tuple(kp.with_(position=np.array([kp.position[0], kp.position[1], 0.0]))
+                                      if kp.position[2] < -TABLE_CLEARANCE else kp for kp in action))
 
     def _ik_nearest(self, goal: np.ndarray, qpos: np.ndarray) -> np.ndarray | str:
         """The IK solution for the world TCP ``goal`` nearest the current joints, or the IK status.
@@ -420,6 +435,8 @@ class Executor:
         straight back above the start, so the turn is the last joint's alone, away from the objects.
         """
         self.steps = 0
+        if self.lift_below_table:
+            action = self._lifted_to_table(action)
         if self.turn_unreachable:
             action = self._turned_if_unreachable(action)
         result = self._run(action)

@@ -30,6 +30,7 @@ fusion:
   attention: add             # attention streams: add | mult | max | concat
   transport: concat          # transport streams (CLIPort's "conv": concat, ReLU, 1x1 conv)
   language_input: 0          # one-stream models: sentence-matched per-pixel maps added to the input (LanguageMatch)
+  language_roles: 0          # k learned queries pooling the instruction's token states, appended to its embedding (LanguageRoles; minilm / transformers)
 n_rotations: null            # null: the mode's n_rotations (yaw bins, transport rotations; CLIPort: 36)
 crop_size: 64                # transport query crop (pixels, even)
 transport:
