@@ -77,14 +77,15 @@ def main() -> None:
     from cliport6d.policy import OraclePolicy, RandomPolicy
     from cliport6d.rollout import run_episode
     from cliport6d.sim.robot import Executor
-    from cliport6d.task import episode_seed, make_task
+    from cliport6d.envs import make_env
+    from cliport6d.task import episode_seed
 
     rows = []
     for item in args.tasks:
         name, _, mode_name = item.partition(":")
         mode = load_mode(mode_name or "planar")
         spec = LabelSpec.from_config(mode)
-        env = make_task(name, split=args.split, camera=args.camera)
+        env = make_env(name, split=args.split, camera=args.camera)
         env.reset(seed=0)
         # The first capture of a process compiles the renderer's pipelines (seconds on lavapipe): an
         # evaluation pays it once, in its first episode; it is timed apart, not in the table.

@@ -372,11 +372,11 @@ def main() -> None:
     for variant in args.variants:
         cmd = [sys.executable, __file__, "--worker", variant, "--steps", str(args.steps), "--batch", *map(str, args.batch),
                "--threads", str(torch.get_num_threads())]
-        with CpuShare() as cpu:
+        with CpuShare() as usage:
             proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
         if proc.returncode:
             sys.exit(f"variant {variant} failed:\n{proc.stderr[-3000:]}")
-        results.append({**json.loads(proc.stdout.strip().splitlines()[-1]), "cpu": cpu.summary()})
+        results.append({**json.loads(proc.stdout.strip().splitlines()[-1]), "cpu": usage.summary()})
         print(f"[bench] {variant}: {results[-1]['train']}", file=sys.stderr)
     corr = correlation_only()
     peak = matmul_peak(torch.get_num_threads())

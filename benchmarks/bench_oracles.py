@@ -34,13 +34,14 @@ def main() -> None:
     from cliport6d.rollout import oracle_act, run_episode
     from cliport6d.sim.cameras import CONFIG_DIR
     from cliport6d.sim.robot import Executor
-    from cliport6d.task import episode_seed, make_task, task_names
+    from cliport6d.envs import make_env
+    from cliport6d.task import episode_seed, task_names
 
     spec = HeightmapSpec.from_config(OmegaConf.load(CONFIG_DIR / "mode" / f"{args.mode}.yaml").heightmap)
     names = args.tasks or task_names()
     rows = []
     for name in names:
-        env = make_task(name, split=args.split, camera=args.camera)
+        env = make_env(name, split=args.split, camera=args.camera)
         env.reset(seed=0)
         ex = Executor(env)
         ok, steps, kps, reasons = 0, [], [], collections.Counter()

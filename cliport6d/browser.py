@@ -1,10 +1,10 @@
 """Result JSONs and training runs -> a static HTML evaluation browser, ``OUT/index.html``.
 
 ``index.html`` holds the results table of ``report.md`` (each cell links to its episodes), then,
-per training run (a folder with ``metrics.jsonl`` holding or beside the result JSONs), learning
-curves drawn here as inline SVG (val score per checkpoint; training and val loss against steps) and
-the run's ``learning_curves.png`` when :mod:`cliport6d.curves` made one, and a list of every
-evaluation. ``OUT/episodes/<result>.html`` has, per episode, the instructions, score, success and
+per training run (a folder with ``metrics.jsonl`` holding or beside the result JSONs), its learning
+curves (:func:`cliport6d.curves.plot_run`, drawn into ``OUT/curves/`` whenever the pages are
+written: val score per checkpoint and task, training and val loss, against steps and minutes) and
+a list of every evaluation. ``OUT/episodes/<result>.html`` has, per episode, the instructions, score, success and
 failure reasons and, where evaluation saved them (``save_viz`` / ``save_video``), the fused colour
 map with the predicted keypoints, the pick and place heatmaps of each step, its 3D view
 (:mod:`cliport6d.browser3d`: the point cloud with the predicted and oracle keypoints as gripper
@@ -18,7 +18,6 @@ they show is HTML-escaped.
 from __future__ import annotations
 
 import html
-import math
 import os
 import re
 from collections import defaultdict
@@ -28,7 +27,7 @@ from typing import Iterable
 from urllib.parse import quote
 
 from cliport6d import browser3d
-from cliport6d.curves import read_metrics
+from cliport6d.curves import plot_run
 from cliport6d.io import episode_viz_dir, safe_name, write_text_atomic
 from cliport6d.report import ResultsTable, cell_text, load_results, results_table, row_name
 
@@ -41,9 +40,8 @@ th { background: #eee; }
 figure { display: inline-block; margin: 0 0.8em 0.8em 0; }
 figure img { height: 240px; image-rendering: pixelated; border: 1px solid #ccc; }
 figcaption { font-size: 0.85em; color: #555; }
-svg { background: #fff; border: 1px solid #ddd; margin: 0 0.8em 0.8em 0; }
+figure.curves img { height: auto; width: 880px; image-rendering: auto; }
 """
-_COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf"]
 # evaluation's per-step picture names (cliport6d.eval._Recorder)
 _STEP_FILE = re.compile(r"step(\d+)_(action|pick_heatmap|place(\d+)_heatmap)\.png")
 
@@ -61,101 +59,6 @@ def _href(target: Path, page_dir: Path) -> str:
 def _page(title: str, body: list[str], head: list[str] = ()) -> str:
     return "\n".join(["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">', f"<title>{_e(title)}</title>",
                       f"<style>{_STYLE}</style>", *head, "</head><body>", *body, "</body></html>", ""])
-
-
-# ---- SVG line plots ----------------------------------------------------------------------------
-
-@dataclass
-class Series:
-    """One line of a plot: ``points`` are (x, y); ``errors`` the half-widths of y error bars."""
-
-    label: str
-    points: list[tuple[float, float]]
-    errors: list[float] | None = None
-    markers: bool = False
-
-
-def _nice_ticks(lo: float, hi: float, n: int = 5) -> list[float]:
-    """About ``n`` round tick values (1, 2 or 5 x 10^k apart) covering [lo, hi]."""
-    if hi <= lo:
-        return [lo]
-    raw = (hi - lo) / n
-    mag = 10 ** math.floor(math.log10(raw))
-    step = next(m * mag for m in (1, 2, 5, 10) if m * mag >= raw)
-    return [k * step for k in range(math.ceil(lo / step - 1e-9), math.floor(hi / step + 1e-9) + 1)]
-
-
-def _log_ticks(lo: float, hi: float) -> list[float]:
-    """Tick values for a log axis over [lo, hi] (lo > 0): 1, 2 and 5 x 10^k, only the powers of ten
-    when that makes more than 8, and round linear values when fewer than 2 fall in the range."""
-    decades = range(math.floor(math.log10(lo)), math.ceil(math.log10(hi)) + 1)
-    for mantissas in ((1, 2, 5), (1,)):
-        ticks = [m * 10.0 ** k for k in decades for m in mantissas if lo <= m * 10.0 ** k <= hi]
-        if len(ticks) <= 8:
-            break
-    return ticks if len(ticks) >= 2 else [t for t in _nice_ticks(lo, hi) if t > 0]
-
-
-def _fmt(v: float) -> str:
-    """A tick or tooltip number: whole numbers in full (step 1000, not 1e+03), others to 3 digits."""
-    return str(int(v)) if float(v).is_integer() and abs(v) < 1e7 else f"{v:.3g}"
-
-
-def svg_plot(series: list[Series], title: str, xlabel: str, ylabel: str, log_y: bool = False,
-             y_range: tuple[float, float] | None = None, size: tuple[int, int] = (460, 280)) -> str:
-    """An inline ``<svg>`` line plot of ``series``; ``size`` (CSS pixels) is the plot's without its
-    legend; ``log_y`` needs every y > 0. An empty string when no series has points."""
-    xs = [x for s in series for x, _ in s.points]
-    ys = [y + sign * (s.errors[i] if s.errors else 0.0) for s in series for i, (_, y) in enumerate(s.points) for sign in (-1, 1)]
-    if not xs:
-        return ""
-    if log_y:  # an error bar reaching below zero is cut at the lowest point
-        ys = [y for y in ys if y > 0]
-    # the legend goes below the x label, two entries a row
-    w, h = size[0], size[1] + 12 * ((len(series) + 1) // 2)
-    left, right, top, bottom = 58, 12, 24, 52 + 12 * ((len(series) + 1) // 2)
-    x_lo, x_hi = min(0.0, min(xs)), max(xs)
-    x_hi = x_hi if x_hi > x_lo else x_lo + 1
-    y_lo, y_hi = y_range or (min(ys), max(ys))
-    if y_hi <= y_lo:
-        y_lo, y_hi = (y_lo / 2, y_hi * 2) if log_y else (y_lo - 1, y_hi + 1)
-    ty = math.log10 if log_y else float
-
-    def px(x: float) -> float:
-        return left + (x - x_lo) / (x_hi - x_lo) * (w - left - right)
-
-    def py(y: float) -> float:
-        return top + (ty(y_hi) - ty(min(max(y, y_lo), y_hi))) / (ty(y_hi) - ty(y_lo)) * (h - top - bottom)
-
-    out = [f'<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" role="img">',
-           f"<title>{_e(title)}</title>",
-           f'<text x="{w / 2:.0f}" y="16" text-anchor="middle" font-size="13">{_e(title)}</text>',
-           f'<rect x="{left}" y="{top}" width="{w - left - right}" height="{h - top - bottom}" fill="none" stroke="#888"/>']
-    for t in _log_ticks(y_lo, y_hi) if log_y else _nice_ticks(y_lo, y_hi):
-        out.append(f'<line x1="{left}" x2="{w - right}" y1="{py(t):.1f}" y2="{py(t):.1f}" stroke="#eee"/>'
-                   f'<text x="{left - 4}" y="{py(t) + 4:.1f}" text-anchor="end" font-size="10">{_fmt(t)}</text>')
-    for t in _nice_ticks(x_lo, x_hi):
-        out.append(f'<text x="{px(t):.1f}" y="{h - bottom + 14}" text-anchor="middle" font-size="10">{_fmt(t)}</text>')
-    out.append(f'<text x="{(left + w - right) / 2:.0f}" y="{h - bottom + 30}" text-anchor="middle" font-size="11">{_e(xlabel)}</text>'
-               f'<text x="12" y="{(top + h - bottom) / 2:.0f}" text-anchor="middle" font-size="11" '
-               f'transform="rotate(-90 12 {(top + h - bottom) / 2:.0f})">{_e(ylabel)}</text>')
-    for k, s in enumerate(series):
-        c = _COLORS[k % len(_COLORS)]
-        pts = " ".join(f"{px(x):.1f},{py(y):.1f}" for x, y in s.points)
-        out.append(f'<polyline points="{pts}" fill="none" stroke="{c}" stroke-width="1.5"><title>{_e(s.label)}</title></polyline>')
-        for i, (x, y) in enumerate(s.points):
-            if s.errors:
-                out.append(f'<line x1="{px(x):.1f}" x2="{px(x):.1f}" y1="{py(y - s.errors[i]):.1f}" '
-                           f'y2="{py(y + s.errors[i]):.1f}" stroke="{c}"/>')
-            if s.markers:
-                out.append(f'<circle cx="{px(x):.1f}" cy="{py(y):.1f}" r="3" fill="{c}"><title>{_e(s.label)}: step '
-                           f'{_fmt(x)}, {_fmt(y)}</title></circle>')
-        ly = h - bottom + 44 + 12 * (k // 2)
-        lx = left + (k % 2) * (w - left - right) / 2
-        out.append(f'<line x1="{lx:.0f}" x2="{lx + 16:.0f}" y1="{ly - 4}" y2="{ly - 4}" stroke="{c}" stroke-width="2"/>'
-                   f'<text x="{lx + 20:.0f}" y="{ly}" font-size="10">{_e(s.label)}</text>')
-    out.append("</svg>")
-    return "".join(out)
 
 
 # ---- runs and their curves ---------------------------------------------------------------------
@@ -192,42 +95,26 @@ def find_runs(folders: Iterable[str | Path], results: list[dict]) -> list[Run]:
     return [runs[k] for k in sorted(runs)]
 
 
-def run_curves(run: Run) -> list[str]:
-    """SVG plots of ``run``: val score per checkpoint (one line per task) and total losses."""
-    train, val = read_metrics(run.path)
-    by_task: dict[str, dict[int, dict]] = defaultdict(dict)
-    for r in run.results:
-        if r["split"] == "val" and r["agent"] == "model" and not r["privileged"] and r.get("step") is not None:
-            by_task[r["task"]][int(r["step"])] = r["summary"]
-    plots = []
-    if by_task:
-        scores = [Series(task, [(s, v["mean_score"]) for s, v in sorted(per.items())],
-                         [v["ci95"] for _, v in sorted(per.items())], markers=True) for task, per in sorted(by_task.items())]
-        plots.append(svg_plot(scores, "val score per checkpoint (95% CI)", "training step", "score (0-100)", y_range=(0, 100)))
-    losses = [Series("train", [(r["step"], r["loss"]) for r in train])]
-    if val:
-        losses.append(Series("val", [(r["step"], r["val/total"]) for r in val], markers=True))
-    if train or val:
-        positive = all(y > 0 for s in losses for _, y in s.points)
-        plots.append(svg_plot(losses, "total loss", "training step", "loss" + (" (log)" if positive else ""), log_y=positive))
-    return plots
-
-
 # ---- pages ------------------------------------------------------------------------------------
+
+def _unique_names(bases: dict) -> dict:
+    """``{key: base}`` -> ``{key: name}``, the names unique: a repeated base is numbered (``-2``, ...)
+    in key order."""
+    out = {}
+    taken: set[str] = set()
+    for key in sorted(bases):
+        name, k = bases[key], 1
+        while name in taken:
+            k += 1
+            name = f"{bases[key]}-{k}"
+        taken.add(name)
+        out[key] = name
+    return out
+
 
 def _slugs(results: list[dict]) -> dict[str, str]:
     """A unique page name per result file (its file name, numbered when two folders share one)."""
-    out: dict[str, str] = {}
-    taken: set[str] = set()
-    for r in sorted(results, key=lambda r: r["_file"]):
-        base = safe_name(Path(r["_file"]).name.removesuffix(".json"))
-        slug, k = base, 1
-        while slug in taken:
-            k += 1
-            slug = f"{base}-{k}"
-        taken.add(slug)
-        out[r["_file"]] = slug
-    return out
+    return _unique_names({r["_file"]: safe_name(Path(r["_file"]).name.removesuffix(".json")) for r in results})
 
 
 def _table_html(table: ResultsTable, links: dict[str, str]) -> list[str]:
@@ -329,9 +216,10 @@ def result_page(r: dict, page_dir: Path, index_href: str, plotly_href: str | Non
 
 
 def index_page(split: str, table: ResultsTable | None, runs: list[Run], others: list[dict], links: dict[str, str],
-               out: Path) -> str:
+               out: Path, curves: dict[Path, Path]) -> str:
     """``index.html`` in ``out``: the ``split`` table (None: no such results), then each run's
-    curves and evaluations, then the results of no run."""
+    curves (``curves[run.path]``, a PNG, where the run has training rows) and evaluations, then
+    the results of no run."""
     body = [f"<h1>Evaluation results ({_e(split)} split)</h1>"]
     if table is not None:
         body += ["<p>Mean score (0-100, CLIPort's partial-credit scale) +- 95% confidence interval over episodes; "
@@ -340,10 +228,10 @@ def index_page(split: str, table: ResultsTable | None, runs: list[Run], others: 
     else:
         body.append(f"<p>No {_e(split)} results; the evaluations found are listed below.</p>")
     for run in runs:
-        body += [f"<h2>Training run {_e(run.path.name)}</h2>", f"<p>{_e(run.path)}</p>", "<div>", *run_curves(run), "</div>"]
-        png = run.path / "learning_curves.png"
-        if png.is_file():
-            body.append(_figure(_href(png, out), "learning_curves.png (scripts/curves.py)"))
+        body += [f"<h2>Training run {_e(run.path.name)}</h2>", f"<p>{_e(run.path)}</p>"]
+        if run.path in curves:
+            body.append(f'<figure class="curves"><img src="{_e(_href(curves[run.path], out))}" alt="learning curves">'
+                        "<figcaption>learning curves (cliport6d.curves)</figcaption></figure>")
         if run.results:
             body += ["<h3>Evaluations</h3>", *_evaluations_list(run.results, links)]
     if others:
@@ -375,6 +263,23 @@ def write_browser(folders: Iterable[str | Path], out_dir: str | Path, split: str
     links = {f: f"episodes/{quote(s)}.html" for f, s in slugs.items()}
     shown = [r for r in results if r["split"] == split]
     runs = find_runs(folders, results)
+    curves = _write_curves(runs, out / "curves")
     in_runs = {r["_file"] for run in runs for r in run.results}
     others = [r for r in results if r["_file"] not in in_runs]
-    return write_text_atomic(out / "index.html", index_page(split, results_table(shown, split) if shown else None, runs, others, links, out))
+    return write_text_atomic(out / "index.html", index_page(split, results_table(shown, split) if shown else None, runs, others,
+                                                            links, out, curves))
+
+
+def _write_curves(runs: list[Run], folder: Path) -> dict[Path, Path]:
+    """Each run's learning curves as ``folder/<run>.png`` (runs without training rows have none);
+    pictures of runs no longer shown are removed."""
+    names = _unique_names({run.path: safe_name(run.path.name) for run in runs})
+    curves = {}
+    for run in runs:
+        try:
+            curves[run.path] = plot_run(run.path, folder / f"{names[run.path]}.png")
+        except ValueError:  # metrics.jsonl without training rows
+            continue
+    for stale in set(folder.glob("*.png")) - set(curves.values()):
+        stale.unlink()
+    return curves

@@ -31,15 +31,23 @@ def read_metrics(run_dir: str | Path) -> tuple[list[dict], list[dict]]:
 
 
 def val_scores(run_dir: str | Path) -> list[dict]:
-    """``[{step, mean_score, ci95, n_episodes}]`` of the model's val results in ``run_dir/results``."""
+    """``[{task, step, mean_score, ci95, success_rate, n_episodes}]`` of the model's val results in
+    ``run_dir/results``, by task and step (a multi-task run has a row per task and checkpoint)."""
     out = {}
     for f in sorted((Path(run_dir) / "results").glob("*-val-model-*.json")):
         r = json.loads(f.read_text())
         if r.get("step") is not None and not r.get("privileged"):
             s = r["summary"]
-            out[int(r["step"])] = {"step": int(r["step"]), "mean_score": s["mean_score"], "ci95": s["ci95"],
-                                   "success_rate": s["success_rate"], "n_episodes": s["n_episodes"]}
+            out[(r["task"], int(r["step"]))] = {"task": r["task"], "step": int(r["step"]), "mean_score": s["mean_score"],
+                                                "ci95": s["ci95"], "success_rate": s["success_rate"], "n_episodes": s["n_episodes"]}
     return [out[k] for k in sorted(out)]
+
+
+def _by_task(scores: list[dict]) -> dict[str, list[dict]]:
+    tasks: dict[str, list[dict]] = {}
+    for v in scores:
+        tasks.setdefault(v["task"], []).append(v)
+    return tasks
 
 
 def _minutes(steps: np.ndarray, train: list[dict]) -> np.ndarray:
@@ -77,10 +85,13 @@ def plot_run(run_dir: str | Path, out: str | Path | None = None, title: str | No
     for col, (xname, fx) in enumerate(xs.items()):
         ax = axes[0, col]
         if scores:
-            s = np.array([v["step"] for v in scores], np.float64)
-            m = np.array([v["mean_score"] for v in scores])
-            e = np.array([v["ci95"] for v in scores])
-            ax.errorbar(fx(s), m, yerr=e, marker="o", capsize=3)
+            tasks = _by_task(scores)
+            for task, rows in tasks.items():
+                s = np.array([v["step"] for v in rows], np.float64)
+                ax.errorbar(fx(s), [v["mean_score"] for v in rows], yerr=[v["ci95"] for v in rows], marker="o", capsize=3,
+                            label=task if len(tasks) > 1 else None)
+            if len(tasks) > 1:
+                ax.legend(fontsize="small")
             ax.set_title(f"val score ({scores[0]['n_episodes']} episodes per checkpoint, 95% CI)")
         else:
             ax.set_title("val score: no val results yet (scripts/eval.py split=val checkpoint=all)")
@@ -133,10 +144,11 @@ def plot_runs(runs: dict[str, str | Path], out: str | Path, title: str | None = 
         scores = val_scores(run)
         xs = {"minutes of training": lambda s: _minutes(s, train), "training samples": lambda s: _samples(s, run)}
         for col, fx in enumerate(xs.values()):
-            if scores:
-                s = np.array([v["step"] for v in scores], np.float64)
-                axes[0, col].errorbar(fx(s), [v["mean_score"] for v in scores], yerr=[v["ci95"] for v in scores],
-                                      marker="o", capsize=3, label=label)
+            tasks = _by_task(scores)
+            for task, rows in tasks.items():
+                s = np.array([v["step"] for v in rows], np.float64)
+                axes[0, col].errorbar(fx(s), [v["mean_score"] for v in rows], yerr=[v["ci95"] for v in rows],
+                                      marker="o", capsize=3, label=f"{label}: {task}" if len(tasks) > 1 else label)
             if val:
                 v_steps = np.array([r["step"] for r in val], np.float64)
                 axes[1, col].plot(fx(v_steps), [r["val/total"] for r in val], marker="o", label=label)

@@ -1,23 +1,28 @@
-"""Make any cliport6d environment by its registered name."""
+"""Make any cliport6d environment by its registered name: a task or a scene."""
 
 from __future__ import annotations
 
-from typing import Any
+from pathlib import Path
+from typing import Any, Sequence
 
 
-def make_env(name: str, **kwargs: Any):
-    """``gym.make`` for cliport6d envs: registers the built-in scenes and tasks first.
+def make_env(name: str, split: str = "train", task_dirs: Sequence[str | Path] = (), **kwargs: Any):
+    """``gym.make`` for cliport6d envs, after registering the built-in scenes, the built-in tasks
+    and those of ``task_dirs``. A task (``.unwrapped`` is its :class:`~cliport6d.task.Task`) is made
+    for ``split``; a scene without tasks (``cliport6d-boxes``) ignores it.
 
     Unknown names raise ``KeyError`` listing what is registered.
     """
     import gymnasium as gym
     from mani_skill.utils.registration import REGISTERED_ENVS
 
-    import cliport6d.sim.boxes_scene  # noqa: F401
-    from cliport6d.task import load_task_files
+    import cliport6d.sim.boxes_scene  # noqa: F401  (registers the scene)
+    from cliport6d.task import load_task_files, task_names
 
-    load_task_files()
+    load_task_files(task_dirs)
+    if name in task_names(task_dirs):
+        return gym.make(name, split=split, **kwargs)
     if name not in REGISTERED_ENVS:
         ours = sorted(k for k, v in REGISTERED_ENVS.items() if v.cls.__module__.startswith("cliport6d"))
-        raise KeyError(f"unknown task or scene '{name}'; registered: {ours}")
+        raise KeyError(f"unknown task '{name}'; registered tasks and scenes: {ours}")
     return gym.make(name, **kwargs)

@@ -12,6 +12,7 @@ CLIPort's protocol: ``split=val checkpoint=all`` scores every saved checkpoint, 
 from __future__ import annotations
 
 import collections
+import contextlib
 import json
 import shutil
 import tempfile
@@ -24,8 +25,9 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from cliport6d import cpu, scene3d
-from cliport6d.cluster import check_backend, connect, disconnect, run_ordered
+from cliport6d.cluster import Ordered, Session, check_backend
 from cliport6d.data.labels import LabelSpec
+from cliport6d.envs import make_env
 from cliport6d.io import episode_viz_dir, result_name, timing_file, write_json_atomic, write_text_atomic
 from cliport6d.journal import EpisodeJournal, file_sha256, holds_episodes, journal_file, journal_key
 from cliport6d.models import CheckpointError, load_checkpoint
@@ -34,7 +36,7 @@ from cliport6d.policy import ModelPolicy, OraclePolicy, RandomPolicy
 from cliport6d.rollout import run_episode
 from cliport6d.sim.cameras import CONFIG_DIR
 from cliport6d.sim.robot import Executor
-from cliport6d.task import episode_seed, expand_tasks, make_task
+from cliport6d.task import episode_seed, expand_tasks
 from cliport6d.tracking import log_results
 from cliport6d.train import checkpoint_dir
 
@@ -116,28 +118,22 @@ def evaluate(cfg: DictConfig) -> list[Path]:
         raise ValueError(f"unknown agent '{cfg.agent}'; expected model, random, oracle or oracle_labels")
     camera = OmegaConf.to_container(cfg.camera, resolve=True)
     backend = check_backend(str(cfg.backend))
-    started = connect(cfg.ray.address, cfg.ray.num_cpus) if backend == "ray" else False
-    try:
+    with Session(cfg.ray.address, cfg.ray.num_cpus) as session:  # connects when an episode goes to Ray
         for ckpt_path, ck in agents:
-            written += _evaluate_checkpoint(cfg, tasks, out_dir, mode, camera, ckpt_path, ck, backend)
-    finally:
-        disconnect(started)
+            written += _evaluate_checkpoint(cfg, tasks, out_dir, mode, camera, ckpt_path, ck, session if backend == "ray" else None)
     return written
 
 
 def _evaluate_checkpoint(cfg: DictConfig, tasks: list[str], out_dir: Path, mode: dict, camera: dict,
-                         ckpt_path: Path | None, ck, backend: str) -> list[Path]:
-    """One agent (a checkpoint, or a baseline when ``ck`` is None) on each of ``tasks``."""
+                         ckpt_path: Path | None, ck, session: Session | None) -> list[Path]:
+    """One agent (a checkpoint, or a baseline when ``ck`` is None) on each of ``tasks``, in this
+    process or, with a Ray ``session``, on Ray."""
     import torch
 
     written = []
     spec = LabelSpec.from_config(mode)
     sha256 = file_sha256(ckpt_path) if ckpt_path is not None else None  # once, not per task
-    ck_bytes = None
-    if backend == "ray" and ckpt_path is not None:
-        import ray
-
-        ck_bytes = ray.put(ckpt_path.read_bytes())  # the workers need no shared file system
+    ck_ref = None  # the checkpoint's bytes in Ray's object store: the workers need no shared file system
     for task in tasks:
         ck_name = ckpt_path.name if ckpt_path is not None else "-"
         n_demos = ck.extra.get("n_demos") if ck is not None else None
@@ -160,20 +156,30 @@ def _evaluate_checkpoint(cfg: DictConfig, tasks: list[str], out_dir: Path, mode:
                              trust_checkpoint=bool(cfg.trust_checkpoint), checkpoint_sha256=sha256)
         n_recorded = min(len(seeds), int(cfg.viz_episodes)) if cfg.save_viz or cfg.save_video else 0
         todo = [(i, seed) for i, seed in enumerate(seeds) if seed not in journal.done]
-        # Recorded episodes run here, where their pictures are written; with backend=ray the
-        # others go to the cluster.
-        here = todo if backend == "local" else [(i, seed) for i, seed in todo if i < n_recorded]
+        # Recorded episodes run here, where their pictures are written; with Ray the others go to
+        # the cluster, submitted first so that it works while these run.
+        here = todo if session is None else [(i, seed) for i, seed in todo if i < n_recorded]
+        remote = [] if session is None else [seed for i, seed in todo if i >= n_recorded]
         bar = tqdm(total=len(seeds), initial=len(seeds) - len(todo), desc=f"{task} {cfg.split} {cfg.agent} {ck_name}")
-        if here:
-            env, executor, policy = setup.build(ck)
-            for i, seed in here:
-                record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if i < n_recorded else None
-                journal.append(*run_one(env, executor, policy, spec, seed, record, keep_video=bool(cfg.save_video)))
-                bar.update(1)
-            env.close()
-        if backend == "ray":
-            calls = ((setup, ck_bytes, seed) for i, seed in todo if i >= n_recorded)
-            for entry, elapsed in run_ordered(ray_episode, calls):
+        with contextlib.ExitStack() as stack:
+            results = []
+            if remote:
+                session.connect()
+                if ckpt_path is not None and ck_ref is None:
+                    import ray
+
+                    ck_ref = ray.put(ckpt_path.read_bytes())
+                # the reference inside a list: Ray resolves a top-level reference for every task,
+                # this way a worker fetches the bytes only when it builds its policy
+                results = stack.enter_context(Ordered(ray_episode, ((setup, [ck_ref], seed) for seed in remote)))
+            if here:
+                env, executor, policy = setup.build(ck)
+                for i, seed in here:
+                    record = _Recorder(policy, episode_viz_dir(result_file, i), spec, cfg) if i < n_recorded else None
+                    journal.append(*run_one(env, executor, policy, spec, seed, record, keep_video=bool(cfg.save_video)))
+                    bar.update(1)
+                env.close()
+            for entry, elapsed in results:
                 journal.append(entry, elapsed)
                 bar.update(1)
         bar.close()
@@ -191,15 +197,15 @@ def _evaluate_checkpoint(cfg: DictConfig, tasks: list[str], out_dir: Path, mode:
                   "model": ck.model_cfg.get("name", "model") if ck is not None else cfg.agent,
                   "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
                   "checkpoint_sha256": key["checkpoint_sha256"],
-                  "step": ck.extra.get("step") if ck is not None else None, "privileged": setup.privileged,
+                  "step": ck.extra.get("step") if ck is not None else None, "privileged": setup.policy(ck).privileged,
                   "summary": summary, "episodes": episodes, "config": config}
         path = write_json_atomic(result_file, result)
         journal.remove()
         if seconds:
             write_json_atomic(timing_file(result_file), {
-                "result": result_file.name, "backend": backend, "recorded_episodes": n_recorded,
+                "result": result_file.name, "backend": "local" if session is None else "ray", "recorded_episodes": n_recorded,
                 # a Ray worker runs one thread beside others (the recorded episodes ran here, on cfg.threads)
-                "threads": 1 if backend == "ray" else torch.get_num_threads(),
+                "threads": torch.get_num_threads() if session is None else 1,
                 "mean_s": float(np.mean(seconds)), "median_s": float(np.median(seconds)),
                 "max_s": float(np.max(seconds)), "seconds": [round(t, 3) for t in seconds]})
         written.append(path)
@@ -227,27 +233,22 @@ class EpisodeSetup:
     trust_checkpoint: bool
     checkpoint_sha256: str | None
 
-    @property
-    def privileged(self) -> bool:
-        """Whether the agent reads simulator state at test time (the oracles, ``privileged_*``)."""
-        if self.agent == "model":
-            return self.privileged_keypoint_count or self.privileged_gripper
-        return self.agent != "random"
+    def policy(self, ck):
+        """The agent for checkpoint ``ck`` (None for the baselines); cheap, needs no simulator."""
+        spec = LabelSpec.from_config(self.mode)
+        if ck is not None:
+            return ModelPolicy(ck.model, spec, self.mode, privileged_keypoint_count=self.privileged_keypoint_count,
+                               privileged_gripper=self.privileged_gripper)
+        if self.agent == "random":
+            return RandomPolicy(spec, self.mode, seed=self.random_seed)
+        return OraclePolicy(spec if self.agent == "oracle_labels" else None, self.mode)
 
     def build(self, ck) -> tuple:
         """-> (env, executor, policy) for checkpoint ``ck`` (None for the baselines)."""
-        env = make_task(self.task, split=self.split, camera=self.camera)
+        env = make_env(self.task, split=self.split, camera=self.camera)
         env.reset(seed=0)
         executor = Executor(env, turn_unreachable=self.turn_unreachable, lift_below_table=self.lift_below_table)
-        spec = LabelSpec.from_config(self.mode)
-        if ck is not None:
-            policy = ModelPolicy(ck.model, spec, self.mode, privileged_keypoint_count=self.privileged_keypoint_count,
-                                 privileged_gripper=self.privileged_gripper)
-        elif self.agent == "random":
-            policy = RandomPolicy(spec, self.mode, seed=self.random_seed)
-        else:
-            policy = OraclePolicy(spec if self.agent == "oracle_labels" else None, self.mode)
-        return env, executor, policy
+        return env, executor, self.policy(ck)
 
 
 def run_one(env, executor, policy, spec: LabelSpec, seed: int, record: "_Recorder | None" = None,
@@ -271,18 +272,21 @@ def run_one(env, executor, policy, spec: LabelSpec, seed: int, record: "_Recorde
 _WORKER: dict = {}
 
 
-def ray_episode(setup: EpisodeSetup, checkpoint: bytes | None, seed: int) -> tuple[dict, float]:
+def ray_episode(setup: EpisodeSetup, checkpoint: list, seed: int) -> tuple[dict, float]:
     """One Ray task (:mod:`cliport6d.cluster`): :func:`run_one` in this worker's simulator and
-    policy, built on its first task of ``setup`` from the checkpoint's bytes (sent by the driver)."""
+    policy, built on its first task of ``setup`` from the checkpoint's bytes (``[ObjectRef]`` the
+    driver put in Ray's object store, ``[None]`` for the baselines)."""
     if _WORKER.get("setup") != setup:
         if "env" in _WORKER:
             _WORKER["env"].close()
         cpu.configure(1)
         ck = None
-        if checkpoint is not None:
+        if checkpoint[0] is not None:
+            import ray
+
             with tempfile.TemporaryDirectory() as tmp:
                 path = Path(tmp) / "checkpoint.pt"
-                path.write_bytes(checkpoint)
+                path.write_bytes(ray.get(checkpoint[0]))
                 ck = load_checkpoint(path, mode_cfg=setup.mode, trust=setup.trust_checkpoint)
         env, executor, policy = setup.build(ck)
         _WORKER.update(setup=setup, env=env, executor=executor, policy=policy, spec=LabelSpec.from_config(setup.mode))

@@ -1,6 +1,6 @@
 """Writing files so a crash never leaves a half-written one under the final name (results,
-checkpoints, episodes, pictures), and the names evaluation gives its result files and picture
-folders (the HTML browser reads them back)."""
+checkpoints, episodes, pictures), turning numpy values into ones JSON can hold, and the names
+evaluation gives its result files and picture folders (the HTML browser reads them back)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,9 @@ import json
 import os
 import re
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Iterator, Mapping
+
+import numpy as np
 
 
 @contextlib.contextmanager
@@ -42,6 +44,24 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 def write_json_atomic(path: str | Path, obj: Any, indent: int = 1) -> Path:
     """``obj`` as indented JSON (key order kept) through :func:`write_text_atomic`."""
     return write_text_atomic(path, json.dumps(obj, indent=indent, sort_keys=False) + "\n")
+
+
+def json_safe(obj: Any) -> Any:
+    """``obj`` with numpy scalars and arrays turned into Python values, tuples into lists and every
+    mapping key into a string, at any depth (``json.dumps`` rejects numpy values and tuple keys)."""
+    if isinstance(obj, Mapping):
+        return {str(k): json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating):
+        return float(obj)
+    return obj
 
 
 def safe_name(text: str) -> str:

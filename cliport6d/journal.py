@@ -40,9 +40,15 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
+# eval.yaml keys added after results were written -> the value that repeats what those results ran
+# (the executor before the option), so that an older result or journal still matches its config.
+LATER_KEYS = {"turn_unreachable": False, "lift_below_table": False}
+
+
 def _outcome_config(config: dict[str, Any]) -> dict[str, Any]:
-    """``config`` without :data:`NOT_IN_KEY`, as it reads back from JSON (lists, not tuples)."""
-    return json.loads(json.dumps({k: v for k, v in config.items() if k not in NOT_IN_KEY}))
+    """``config`` without :data:`NOT_IN_KEY`, with :data:`LATER_KEYS` it lacks filled in, as it
+    reads back from JSON (lists, not tuples)."""
+    return json.loads(json.dumps({**LATER_KEYS, **{k: v for k, v in config.items() if k not in NOT_IN_KEY}}))
 
 
 def journal_key(result_file: Path, config: dict[str, Any], checkpoint_sha256: str | None) -> dict[str, Any]:

@@ -37,3 +37,12 @@ def check_types(cfg: DictConfig, defaults_file: str | Path) -> None:
         if not (_kind(got) is want or (want is float and _kind(got) is int)):
             what = {bool: "a boolean (true / false)", int: "an integer", float: "a number"}[want]
             raise ValueError(f"{key}={got!r}: expected {what}, like its default in {Path(defaults_file).name} ({default!r})")
+
+
+def check_removed(cfg: DictConfig, removed: dict[str, str]) -> None:
+    """Raise ``ValueError`` naming the replacement when ``cfg`` sets a key of ``removed`` (key ->
+    what to use instead); such keys stay in the YAML as ``null`` only so that an old command or
+    config reaches this message instead of Hydra's "not in struct"."""
+    for key, use in removed.items():
+        if key in cfg and cfg[key] is not None:
+            raise ValueError(f"{key}={cfg[key]!r}: this option was removed; use {use}")

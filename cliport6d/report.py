@@ -4,6 +4,7 @@ Rows are agents (model variants, baselines); columns are task x demo count; a ce
 score (0-100) with its 95% confidence interval. Rows that used privileged information at test time
 are marked. Only the checkpoint each row was reported with is shown (test split by default).
 The HTML browser (:mod:`cliport6d.browser`) shows the same table, built by :func:`results_table`.
+Markdown tables here and in :mod:`cliport6d.diagnose` are written by :func:`markdown_table`.
 """
 
 from __future__ import annotations
@@ -14,11 +15,21 @@ import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
+from typing import Iterable, Sequence
 
 from cliport6d.io import timing_file, write_text_atomic
 
 Column = tuple[str, int | None]  # (task, n_demos); n_demos None: a baseline's only column
+
+
+def markdown_table(header: Sequence[object], rows: Iterable[Sequence[object]]) -> list[str]:
+    """A markdown table's lines: ``header``, the ``|---|`` rule, then one line per row. Cells are
+    ``str(cell)`` with ``|`` escaped and line breaks made spaces, so a cell never splits its row."""
+
+    def line(cells: Sequence[object]) -> str:
+        return "| " + " | ".join(str(c).replace("|", "\\|").replace("\n", " ") for c in cells) + " |"
+
+    return [line(header), "|" + "---|" * len(header), *(line(r) for r in rows)]
 
 
 def load_results(folders: Iterable[str | Path], split: str | None) -> list[dict]:
@@ -92,7 +103,7 @@ def _which(r: dict) -> str:
 def timing_section(table: ResultsTable) -> list[str]:
     """Markdown lines: wall-clock seconds per episode of each cell's result (read from its
     :func:`~cliport6d.io.timing_file`), or no lines when none has one."""
-    lines = []
+    rows = []
     for name in table.rows:
         for c, column in zip(table.columns, table.header()):
             r = table.cells.get((name, c))
@@ -100,13 +111,13 @@ def timing_section(table: ResultsTable) -> list[str]:
             if t is None or not t.is_file():
                 continue
             t = json.loads(t.read_text())
-            lines.append(f"| {name} | {column} | {len(t['seconds'])} | {t['mean_s']:.1f} | {t['median_s']:.1f} | "
-                         f"{t['max_s']:.1f} | {t['threads']} |")
-    if not lines:
+            rows.append([name, column, len(t["seconds"]), f"{t['mean_s']:.1f}", f"{t['median_s']:.1f}", f"{t['max_s']:.1f}",
+                         t["threads"]])
+    if not rows:
         return []
     return ["", "Seconds per episode (wall clock on the evaluating machine: observation, fusion, the policy, "
             "planning and execution; episodes that saved pictures included):", "",
-            "| agent | column | episodes | mean s | median s | max s | threads |", "|---|---|---|---|---|---|---|", *lines]
+            *markdown_table(["agent", "column", "episodes", "mean s", "median s", "max s", "threads"], rows)]
 
 
 def mean_cell(table: ResultsTable, row: str, tasks: list[str]) -> str:
@@ -136,9 +147,8 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
     out.mkdir(parents=True, exist_ok=True)
     md = [f"# Results ({split} split)", "",
           "Mean score (0-100, CLIPort's partial-credit scale) +- 95% confidence interval over episodes; "
-          "success rate in brackets. Rows marked (privileged) read simulator state at test time.", "",
-          "| agent | " + " | ".join(table.header()) + (f" | mean over {len(mean_over)} tasks" if mean_over else "") + " |",
-          "|---|" + "---|" * (len(table.columns) + bool(mean_over))]
+          "success rate in brackets. Rows marked (privileged) read simulator state at test time.", ""]
+    rows = []
     csv_rows = [["agent", "task", "n_demos", "mean_score", "ci95", "success_rate", "n_episodes", "checkpoint", "file"]]
     for name in table.rows:
         cells = []
@@ -153,7 +163,8 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
                              s["n_episodes"], r["checkpoint"], r["_file"]])
         if mean_over:
             cells.append(mean_cell(table, name, mean_over))
-        md.append(f"| {name} | " + " | ".join(cells) + " |")
+        rows.append([name, *cells])
+    md += markdown_table(["agent", *table.header(), *([f"mean over {len(mean_over)} tasks"] if mean_over else [])], rows)
     for name in table.rows:
         for c, title in zip(table.columns, table.header()):
             if rs := table.hidden.get((name, c)):

@@ -9,11 +9,10 @@ from cliport6d.actions import KeypointSequence
 from cliport6d.geometry import HeightmapSpec
 from cliport6d.perception import TopDown, fuse_views
 from cliport6d.sim.cameras import Observation
-from cliport6d.sim.robot import ExecutionResult, Executor
+from cliport6d.sim.robot import ExecutionResult, Executor, reseed_planner
 
 # act(topdown, instruction, env) -> the next action, or None to stop the episode.
 ActFn = Callable[[TopDown, str, object], Optional[KeypointSequence]]
-
 
 @dataclass
 class StepRecord:
@@ -56,6 +55,7 @@ def run_episode(env, executor: Executor, spec: HeightmapSpec, act: ActFn, seed: 
                 keep_observations: bool = False, max_steps: int | None = None) -> EpisodeResult:
     """Reset to ``seed`` and run until success, ``act`` returns None, or the task's ``max_steps``."""
     env.reset(seed=seed)
+    reseed_planner(seed)
     task = env.unwrapped
     result = EpisodeResult(seed=seed)
     limit = task.max_steps if max_steps is None else max_steps

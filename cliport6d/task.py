@@ -1,4 +1,5 @@
-"""Task base class, seed splits, and the registry / loader of task files.
+"""Task base class, seed splits, the partial credit for lifting tasks share, and the registry /
+loader of task files.
 
 A task is a ManiSkill3 env (a :class:`~cliport6d.sim.scene.TabletopEnv`) registered by name with
 :func:`register_task`. It adds what CLIPort-style learning needs: the instruction for the current
@@ -21,6 +22,7 @@ import torch
 
 from cliport6d.actions import KeypointSequence
 from cliport6d.paths import CONFIG_DIR, TASKS_DIR
+from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.scene import TabletopEnv
 
 
@@ -114,6 +116,29 @@ class Task(TabletopEnv):
         return dict(getattr(self, "episode", {}))
 
 
+class LiftCredit:
+    """Partial credit for lifting, mixed in before :class:`Task`: ``self._lifted`` latches, for the
+    rest of the episode, once the gripper holds ``lift_actor()`` (default: the object to move,
+    ``self.objects[self.target]``) ``lift_height`` metres above where it started (read from the
+    simulator on every step)."""
+
+    lift_height = 0.03
+
+    def lift_actor(self):
+        return self.objects[self.target]
+
+    def _initialize_objects(self, rng, options):
+        self._start_z = float(actor_pose(self.lift_actor()).position[2])
+        self._lifted = False
+
+    def observe_progress(self) -> None:
+        if getattr(self, "_lifted", True):
+            return
+        obj = self.lift_actor()
+        if actor_pose(obj).position[2] >= self._start_z + self.lift_height:
+            self._lifted = bool(self.agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])
+
+
 # ---- registry ----------------------------------------------------------------------------------------
 _REGISTRY: dict[str, dict] = {}
 
@@ -158,16 +183,6 @@ def load_task_files(dirs: Iterable[str | Path] = ()) -> None:
 def task_names(dirs: Sequence[str | Path] = ()) -> list[str]:
     load_task_files(dirs)
     return sorted(_REGISTRY)
-
-
-def make_task(name: str, split: str = "train", task_dirs: Sequence[str | Path] = (), **kwargs):
-    """Build task ``name`` (a gym env; ``.unwrapped`` is the :class:`Task`)."""
-    import gymnasium as gym
-
-    load_task_files(task_dirs)
-    if name not in _REGISTRY:
-        raise KeyError(f"unknown task '{name}'; registered tasks: {sorted(_REGISTRY)}")
-    return gym.make(name, split=split, **kwargs)
 
 
 TASK_GROUPS_FILE = CONFIG_DIR / "task_groups.yaml"

@@ -75,7 +75,9 @@ class MlflowRun:
         record = run_dir / RECORD
         if resume and record.is_file():
             r = json.loads(record.read_text())
-            return cls(r["tracking_uri"], r["run_id"])
+            run = cls(r["tracking_uri"], r["run_id"])
+            run.client.update_run(run.run_id, status="RUNNING")
+            return run
         uri = os.environ.get("MLFLOW_TRACKING_URI") or f"sqlite:///{(run_dir / 'mlflow.db').resolve()}"
         client = _mlflow_client(uri)
         name = os.environ.get("MLFLOW_EXPERIMENT_NAME", EXPERIMENT)
@@ -113,8 +115,8 @@ class MlflowRun:
     def artifact(self, path: str | Path, folder: str | None = None) -> None:
         self.client.log_artifact(self.run_id, str(path), artifact_path=folder)
 
-    def end(self) -> None:
-        self.client.set_terminated(self.run_id)
+    def end(self, status: str = "FINISHED") -> None:
+        self.client.set_terminated(self.run_id, status=status)
 
 
 class TrainingLog:
@@ -140,15 +142,32 @@ class TrainingLog:
         if self.mlflow is not None:
             self.mlflow.metrics({f"{prefix}/{k}": v for k, v in values.items()}, step)
 
-    def close(self) -> None:
+    def close(self, failed: bool = False) -> None:
+        """Flush TensorBoard; mark the MLflow run FINISHED (or FAILED: training raised). A resumed
+        training sets it RUNNING again."""
         if self.tb is not None:
             self.tb.close()
+        if self.mlflow is not None:
+            self.mlflow.end("FAILED" if failed else "FINISHED")
+
+
+def _warn(run_dir: str | Path, what: str, e: Exception) -> None:
+    # The results are on disk already; a tracker that cannot take them must not end the evaluation.
+    print(f"warning: {what} not logged to the MLflow run of {run_dir} ({type(e).__name__}: {e}); the files are "
+          f"written, log them again once MLflow is reachable (docs/usage.md, 'Tracking runs with MLflow')")
 
 
 def log_results(run_dir: str | Path, results: Iterable[Path]) -> None:
     """Evaluation results of the run in ``run_dir`` to its MLflow run, if it has one: each model
     result's mean score and success rate as ``<split>/<task>/mean_score`` at its checkpoint's step,
-    and the result JSON as an artifact under ``results/``."""
+    and the result JSON as an artifact under ``results/``. A tracker that fails is a warning."""
+    try:
+        _log_results(run_dir, list(results))
+    except Exception as e:  # mlflow missing, a server down: any of its errors
+        _warn(run_dir, "results", e)
+
+
+def _log_results(run_dir: str | Path, results: list[Path]) -> None:
     run = MlflowRun.of(run_dir)
     if run is None:
         return
@@ -164,10 +183,14 @@ def log_results(run_dir: str | Path, results: Iterable[Path]) -> None:
 
 def log_artifacts(run_dir: str | Path, paths: Iterable[str | Path], folder: str | None = None) -> bool:
     """``paths`` (learning curves, a report) as artifacts of the MLflow run of ``run_dir``, if it
-    has one; returns whether it had."""
-    run = MlflowRun.of(run_dir)
-    if run is None:
+    has one; returns whether they were logged (a tracker that fails is a warning)."""
+    try:
+        run = MlflowRun.of(run_dir)
+        if run is None:
+            return False
+        for path in paths:
+            run.artifact(path, folder)
+        return True
+    except Exception as e:  # mlflow missing, a server down: any of its errors
+        _warn(run_dir, ", ".join(Path(p).name for p in paths), e)
         return False
-    for path in paths:
-        run.artifact(path, folder)
-    return True

@@ -29,9 +29,9 @@ from cliport6d.data.dataset import DatasetError, DemoDataset
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import write_text_atomic
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
-from cliport6d.models.encoders import check_weights
+from cliport6d.models.weights import check_weights
 from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
-from cliport6d.overrides import check_types
+from cliport6d.overrides import check_removed, check_types
 from cliport6d.runlock import run_lock
 from cliport6d.sim.cameras import CONFIG_DIR
 from cliport6d.task import expand_tasks
@@ -169,9 +169,13 @@ def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoData
                            f"task from the val split: {e}; or set n_val_demos=0 to train without validation") from e
 
 
+# Training stops after `steps` or once `train_minutes` are spent; `stop_at` splits a run into jobs.
+REMOVED_KEYS = {"time_limit_min": "train_minutes=M (the run's training budget, counted across resumes) or "
+                                  "stop_at=STEP (end this process after that step; resume=true continues)"}
+
 # train.yaml keys a resumed run may change: where files are, how long and how often this process
 # works, what it logs; everything else decides the weights, so a resume that changes it is refused.
-RESUMABLE_KEYS = ("resume", "trust_checkpoint", "stop_at", "time_limit_min", "train_minutes", "log_every", "val_every",
+RESUMABLE_KEYS = ("resume", "trust_checkpoint", "stop_at", "train_minutes", "log_every", "val_every",
                   "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level", "logger")
 
 
@@ -208,6 +212,7 @@ def train(cfg: DictConfig) -> Path:
     """Train per ``cfg`` (configs/train.yaml); returns the run folder. Rank 0 holds the run
     folder's lock (:func:`cliport6d.runlock.run_lock`) throughout: one training per folder."""
     check_types(cfg, CONFIG_DIR / "train.yaml")
+    check_removed(cfg, REMOVED_KEYS)
     check_weights(cfg.model)  # a missing pretrained encoder stops here, before demos are read
     check_loggers(cfg.logger)
     cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
@@ -276,67 +281,66 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
         save_checkpoint(ckdir / f"step{step:07d}.pt", model, extra)
         save_checkpoint(last, model, {**extra, "optimizer": opt.state_dict()})
 
-    model.train()
-    max_rotation = np.deg2rad(float(cfg.mode.augment_rotation_deg))  # the mode's (configs/mode/*.yaml)
-    # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
-    # that each fit a time limit; resume=true continues it on the same schedule.
-    end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
-    budget_s = None if cfg.train_minutes is None else 60 * float(cfg.train_minutes)
-    if budget_s is not None and elapsed0 >= budget_s and start < end:
-        print(f"train_minutes={cfg.train_minutes} already spent by step {start} ({elapsed0 / 60:.1f} min): no further steps")
-        end = start
-    bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
-    t_last = time.perf_counter()
-    for step in bar:
-        rng = np.random.default_rng([int(cfg.seed), step, rank])
-        # Under DDP every rank draws the step's order from the same generator and takes its own
-        # slice of it, so no sample is in two ranks' batches; each rank augments its own.
-        order_rng = np.random.default_rng([int(cfg.seed), step]) if world > 1 else None
-        torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
-        batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
-                                             order_rng=order_rng, shard=(rank, world))), device)
-        total, parts = net(batch)
-        if not _agreed([bool(torch.isfinite(total))], world, device, by="all")[0]:  # before backward: the optimiser steps inside it
-            raise NonFiniteLossError(
-                f"step {step + 1}: the loss is {float(total.detach())} ("
-                + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
-                + f"); stopped before updating the weights. The last good checkpoint is kept "
-                f"({ckdir / 'last.pt'} if it exists); lower optim.lr, set optim.grad_clip, or check the demos of this batch")
-        optimizer_step(total, opt, params, cfg.optim.grad_clip)
-        sched.step()
-        done = step + 1
-        val_losses = None
-        if rank == 0:
-            if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
-                now = time.perf_counter()
-                rate = int(cfg.log_every) / max(now - t_last, 1e-9)
-                t_last = now
-                logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
-                        "steps_per_s": rate,
-                        **{f"loss/{k}": float(v) for k, v in parts.items()}}
-                log.scalars("train", {k: v for k, v in logs.items() if k != "step"}, done)
-                _append_jsonl(metrics_path, logs)
-                bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
-            if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
-                val_losses = validation_loss(model, val, int(cfg.batch_size), device)
-                model.train()
-                log.scalars("val", val_losses, done)
-                _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
-        # time_limit_min: this process's minutes (a job's limit); train_minutes: the run's, across
-        # resumes. Rank 0's clock decides for every rank, which must stop after the same step.
-        out_of_time, out_of_budget = _agreed(
-            [cfg.time_limit_min is not None and elapsed() - elapsed0 > 60 * float(cfg.time_limit_min),
-             budget_s is not None and elapsed() > budget_s], world, device, by="rank 0")
-        if rank == 0 and (done % int(cfg.save_every) == 0 or done == end or out_of_time or out_of_budget):
-            save(done, val_losses)
-        if out_of_budget:
+    try:
+        model.train()
+        max_rotation = np.deg2rad(float(cfg.mode.augment_rotation_deg))  # the mode's (configs/mode/*.yaml)
+        # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
+        # that each fit a time limit; resume=true continues it on the same schedule.
+        end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
+        budget_s = None if cfg.train_minutes is None else 60 * float(cfg.train_minutes)
+        if budget_s is not None and elapsed0 >= budget_s and start < end:
+            print(f"train_minutes={cfg.train_minutes} already spent by step {start} ({elapsed0 / 60:.1f} min): no further steps")
+            end = start
+        bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
+        t_last = time.perf_counter()
+        for step in bar:
+            rng = np.random.default_rng([int(cfg.seed), step, rank])
+            # Under DDP every rank draws the step's order from the same generator and takes its own
+            # slice of it, so no sample is in two ranks' batches; each rank augments its own.
+            order_rng = np.random.default_rng([int(cfg.seed), step]) if world > 1 else None
+            torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
+            batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
+                                                 order_rng=order_rng, shard=(rank, world))), device)
+            total, parts = net(batch)
+            if not _agreed([bool(torch.isfinite(total))], world, device, by="all")[0]:  # before backward: the optimiser steps inside it
+                raise NonFiniteLossError(
+                    f"step {step + 1}: the loss is {float(total.detach())} ("
+                    + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
+                    + f"); stopped before updating the weights. The last good checkpoint is kept "
+                    f"({ckdir / 'last.pt'} if it exists); lower optim.lr, set optim.grad_clip, or check the demos of this batch")
+            optimizer_step(total, opt, params, cfg.optim.grad_clip)
+            sched.step()
+            done = step + 1
+            val_losses = None
             if rank == 0:
-                print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
-            break
-        if out_of_time:
-            if rank == 0:
-                print(f"time_limit_min={cfg.time_limit_min} reached after step {done}; resume=true continues")
-            break
+                if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
+                    now = time.perf_counter()
+                    rate = int(cfg.log_every) / max(now - t_last, 1e-9)
+                    t_last = now
+                    logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
+                            "steps_per_s": rate,
+                            **{f"loss/{k}": float(v) for k, v in parts.items()}}
+                    log.scalars("train", {k: v for k, v in logs.items() if k != "step"}, done)
+                    _append_jsonl(metrics_path, logs)
+                    bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
+                if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
+                    val_losses = validation_loss(model, val, int(cfg.batch_size), device)
+                    model.train()
+                    log.scalars("val", val_losses, done)
+                    _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
+            # train_minutes counts the run's minutes across resumes. Rank 0's clock decides for every
+            # rank, which must stop after the same step.
+            out_of_budget = _agreed([budget_s is not None and elapsed() > budget_s], world, device, by="rank 0")[0]
+            if rank == 0 and (done % int(cfg.save_every) == 0 or done == end or out_of_budget):
+                save(done, val_losses)
+            if out_of_budget:
+                if rank == 0:
+                    print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
+                break
+    except BaseException:
+        if log is not None:
+            log.close(failed=True)  # the MLflow run FAILED; TensorBoard flushed
+        raise
     if log is not None:
         log.close()
     if world > 1:

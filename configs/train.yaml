@@ -19,9 +19,9 @@ augment: true         # SE(2) rotation (up to the mode's augment_rotation_deg) +
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
 trust_checkpoint: false  # true: unpickle a checkpoint that holds more than tensors (runs code it carries)
-stop_at: null         # end this process after this step (split a run into time-limited jobs)
-time_limit_min: null  # or after this many minutes of training in this process (a checkpoint is written)
+stop_at: null         # end this process after this step (split a run into jobs; resume=true continues)
 train_minutes: null   # the run's training budget, counted across resumes: no step starts after it
+time_limit_min: null  # removed (setting it stops naming train_minutes / stop_at)
 log_every: 10
 logger: [tensorboard] # and/or mlflow: MLFLOW_TRACKING_URI, else RUN/mlflow.db (cliport6d/tracking.py)
 val_every: 100        # 0 disables validation

@@ -1,4 +1,7 @@
-"""Learning curves of training runs: val score per checkpoint, training and val losses, against Usage: cliport6d/cli/curves.py (installed as ``cliport6d-curves``)."""
+"""Learning curves of training runs: val score per checkpoint, training and val losses, against steps and minutes.
+
+The code and its usage: cliport6d/cli/curves.py (installed as ``cliport6d-curves``).
+"""
 
 from cliport6d.cli.curves import main
 

@@ -1,4 +1,7 @@
-"""Generate oracle demonstrations: one compressed HDF5 file per successful episode. Usage: cliport6d/cli/demos.py (installed as ``cliport6d-demos``)."""
+"""Generate oracle demonstrations: one compressed HDF5 file per successful episode.
+
+The code and its usage: cliport6d/cli/demos.py (installed as ``cliport6d-demos``).
+"""
 
 from cliport6d.cli.demos import main
 

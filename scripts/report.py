@@ -1,4 +1,7 @@
-"""Gather evaluation results into a CLIPort-style table and a static HTML browser. Usage: cliport6d/cli/report.py (installed as ``cliport6d-report``)."""
+"""Gather evaluation results into a CLIPort-style table and a static HTML browser.
+
+The code and its usage: cliport6d/cli/report.py (installed as ``cliport6d-report``).
+"""
 
 from cliport6d.cli.report import main
 

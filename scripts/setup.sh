@@ -5,9 +5,9 @@
 #      load the HTML evaluation browser in, headless).
 #   2. Mesa >= 25 lavapipe from bookworm-backports, unpacked into .deps/mesa with its own ICD json,
 #      only when no GPU Vulkan driver is present (SAPIEN rejects bookworm's Mesa 22.3).
-#   3. .venv/ with `pip install -e .[dev,objects,cluster,tracking]` under scripts/constraints.txt (objects: LIBERO's
-#      household meshes, ~360 MB, installed as regular wheels as their README asks; cluster: ray;
-#      tracking: mlflow).
+#   3. .venv/ with `pip install -e .[dev,objects,cluster,tracking,lerobot]` under scripts/constraints.txt
+#      (objects: LIBERO's household meshes, ~360 MB, installed as regular wheels as their README asks;
+#      cluster: ray; tracking: mlflow; lerobot: the LeRobot export, with lerobot itself).
 # A second run checks stamps and returns in about a second.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -84,7 +84,8 @@ fi
 # ---- 3. Python environment ----------------------------------------------------------------------
 PY="${PYTHON:-python3}"
 stamp=".venv/.cliport6d-installed"
-want="$(cat pyproject.toml scripts/constraints.txt | sha256sum | cut -c1-16)"
+LEROBOT_VERSION=0.4.4
+want="$( (cat pyproject.toml scripts/constraints.txt; echo "$LEROBOT_VERSION") | sha256sum | cut -c1-16)"
 if [ ! -x .venv/bin/python ]; then
   log "creating .venv"
   "$PY" -m venv .venv
@@ -92,7 +93,10 @@ fi
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   log "installing cliport6d into .venv (first time: several minutes; torch is large)"
   .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -c scripts/constraints.txt -e ".[dev,objects,cluster,tracking]"
+  .venv/bin/python -m pip install -q -c scripts/constraints.txt -e ".[dev,objects,cluster,tracking,lerobot]"
+  # lerobot 0.4.4 is the newest for Python 3.11 (0.5+ need 3.12) and pins torch < 2.11: its dataset
+  # code runs on this torch, so it goes in without its pins (what that code imports: the extra above).
+  .venv/bin/python -m pip install -q --no-deps "lerobot==$LEROBOT_VERSION"
   echo "$want" >"$stamp"
 fi
 log "ready (.venv/bin/python)"

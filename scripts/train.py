@@ -1,4 +1,7 @@
-"""Train a policy on demonstrations. Usage: cliport6d/cli/train.py (installed as ``cliport6d-train``)."""
+"""Train a policy on demonstrations.
+
+The code and its usage: cliport6d/cli/train.py (installed as ``cliport6d-train``).
+"""
 
 from cliport6d.cli.train import main
 

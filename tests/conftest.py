@@ -1,5 +1,7 @@
 import os
+from typing import Any, Iterator, Sequence
 
+import numpy as np
 import pytest
 
 # Keep torch from oversubscribing CI's two cores when pytest runs alongside the renderer.
@@ -14,14 +16,12 @@ def pytest_configure(config):
 @pytest.fixture(scope="session")
 def make_boxes_env():
     """Build a ``cliport6d-boxes`` env with explicit boxes; closed at session end."""
-    import gymnasium as gym
-
-    import cliport6d.sim.boxes_scene  # noqa: F401  (registers the env)
+    from cliport6d.envs import make_env
 
     envs = []
 
     def make(boxes, **kwargs):
-        env = gym.make("cliport6d-boxes", boxes=boxes, **kwargs)
+        env = make_env("cliport6d-boxes", boxes=boxes, **kwargs)
         envs.append(env)
         return env
 
@@ -33,13 +33,13 @@ def make_boxes_env():
 @pytest.fixture(scope="module")
 def envs():
     """``envs(name, split="train")``: one env per (task, split) for the module, closed at its end."""
-    from cliport6d.task import make_task
+    from cliport6d.envs import make_env
 
     made = {}
 
     def get(name, split="train"):
         if (name, split) not in made:
-            made[(name, split)] = make_task(name, split=split)
+            made[(name, split)] = make_env(name, split=split)
         return made[(name, split)]
 
     yield get
@@ -51,17 +51,51 @@ def envs():
 def task_runs():
     """``task_runs(name, split="train")``: ``(env, Executor)`` per (task, split) for the module,
     closed at its end: for tests that act in a task's scene."""
+    from cliport6d.envs import make_env
     from cliport6d.sim.robot import Executor
-    from cliport6d.task import make_task
 
     made = {}
 
     def get(name, split="train"):
         if (name, split) not in made:
-            env = make_task(name, split=split)
+            env = make_env(name, split=split)
             made[(name, split)] = (env, Executor(env))
         return made[(name, split)]
 
     yield get
     for env, _ in made.values():
         env.close()
+
+
+def episodes(env, n: int, split: str | None = None) -> Iterator[Any]:
+    """Reset ``env`` on seeds 0..n-1 (or ``split``'s first ``n`` episode seeds), yielding its task after each."""
+    from cliport6d.task import episode_seed
+
+    for i in range(n):
+        env.reset(seed=i if split is None else episode_seed(split, i))
+        yield env.unwrapped
+
+
+def base_color(actor) -> list[float]:
+    """The RGBA base colour of ``actor``'s (first) render material: what the cameras see."""
+    import sapien
+
+    body = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
+    return [float(c) for c in body.render_shapes[0].parts[0].material.base_color]
+
+
+def color_of(actor) -> str:
+    """The palette name of ``actor``'s render colour."""
+    from cliport6d.colors import COLORS, rgba
+
+    rendered = base_color(actor)
+    return next(c for c in COLORS if np.allclose(rgba(c), rendered, atol=2e-3))
+
+
+def teleport(actor, xyz: Sequence[float], yaw: float = 0.0, q: Sequence[float] | None = None) -> None:
+    """Put ``actor`` at ``xyz``, turned by ``yaw`` about the vertical (or to the wxyz quaternion ``q``)."""
+    import sapien
+
+    from cliport6d.sim.objects import yaw_quat
+
+    actor.set_pose(sapien.Pose(p=[float(v) for v in xyz], q=yaw_quat(yaw) if q is None else [float(v) for v in q]))

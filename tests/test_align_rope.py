@@ -9,9 +9,9 @@ import pytest
 from cliport6d.actions import pick_place
 from cliport6d.geometry import HeightmapSpec
 from cliport6d.rollout import oracle_act, run_episode
-from cliport6d.sim.robot import Executor
 from cliport6d.sim.rope import BEAD_SPACING, BEND_LIMIT, ROPE_BEADS
 from cliport6d.task import episode_seed
+from conftest import episodes
 
 TASK = "align-rope"
 SPEC = HeightmapSpec(((-0.365, 0.135), (-0.5, 0.5), (0.0, 0.3)), 0.003125)  # configs/mode/planar.yaml
@@ -111,11 +111,9 @@ def test_reset_is_deterministic_and_seeds_differ(envs):
 
 def test_the_outline_leaves_the_goal_side_open(envs):
     env = envs(TASK)
-    u = env.unwrapped
     mod = task_module(env)
     seen = set()
-    for seed in range(12):
-        env.reset(seed=seed)
+    for u in episodes(env, 12):
         assert u.instruction() == f"align the rope from {u.episode_info()['direction']}"
         seen.add(u.episode_info()["direction"])
         assert len(u.markers) == 3

@@ -1,5 +1,5 @@
 """The static HTML evaluation browser on a synthetic run: the table links each cell to its episodes,
-every local reference resolves, the curves are inline SVG, text is escaped, and pictures appear
+every local reference resolves, the curves are cliport6d.curves' picture, text is escaped, and pictures appear
 per step. (tests/test_end_to_end.py loads a real tiny run's browser in Chromium.)"""
 
 from __future__ import annotations
@@ -12,7 +12,9 @@ from urllib.parse import unquote, urlsplit
 
 import numpy as np
 
-from cliport6d.browser import Series, svg_plot, write_browser
+from PIL import Image
+
+from cliport6d.browser import write_browser
 from cliport6d.io import episode_viz_dir, result_name
 from cliport6d.viz import save_png
 
@@ -75,7 +77,6 @@ def _write_run(run: Path) -> Path:
     (results / result_name(TASK, "test", "oracle", None, "-")).write_text(json.dumps(oracle))
     viz = episode_viz_dir(test, 0)
     img = np.zeros((8, 4, 3), np.uint8)
-    save_png(run / "learning_curves.png", img)  # as scripts/curves.py leaves it
     for t in (0, 1):
         for kind in ("action", "pick_heatmap", "place1_heatmap", "place2_heatmap", "place10_heatmap"):
             save_png(viz / f"step{t:02d}_{kind}.png", img)
@@ -97,14 +98,14 @@ def test_browser_pages_link_the_run_and_its_pictures(tmp_path):
     rows = re.findall(r"<tr><th>([^<]*)</th>(<td>.*?)</tr>", html)
     assert [name for name, _ in rows] == ["tiny", "oracle (privileged)"]
     assert re.search(r'<td><a href="episodes/[^"]+\.html">50\.0 \+- 4\.0 \(50%\)</a></td>', rows[0][1])
-    # curves: val score per checkpoint and the losses, drawn as inline SVG
-    svgs = re.findall(r"<svg.*?</svg>", html, re.S)
-    assert len(svgs) == 2 and all("<polyline" in s for s in svgs)
-    assert svgs[0].count("<circle") == 2 and svgs[1].count("<circle") == 2  # 2 val checkpoints, 2 val losses
+    # curves: the run's val scores and losses, drawn by cliport6d.curves into the browser's folder
+    curves = [p for tag, p in local_references(index) if tag == "img"]
+    assert curves == [out / "curves" / "run.png"]
+    picture = np.asarray(Image.open(curves[0]).convert("L"))
+    assert picture.shape[1] > 600 and picture.std() > 0
     page = out / "episodes" / f"{test.name.removesuffix('.json')}.html"
     pages = {p for tag, p in local_references(index) if tag == "a" and p.suffix == ".html"}
     assert page in pages and len(pages) == 4  # every result JSON has a page: 2 val, 2 test
-    assert [p.name for tag, p in local_references(index) if tag == "img"] == ["learning_curves.png"]
     for linked in pages | {index}:
         for _, target in local_references(linked):
             assert target.is_file(), f"{linked} links {target}, which does not exist"
@@ -126,15 +127,6 @@ def test_browser_drops_pages_of_results_no_longer_there(tmp_path):
     write_browser([tmp_path / "run" / "results"], out)
     assert not (out / "episodes" / f"{test.name.removesuffix('.json')}.html").exists()
     assert len(list((out / "episodes").glob("*.html"))) == 3
-
-
-def test_svg_plot_scales_points_into_the_frame():
-    svg = svg_plot([Series("a <b>", [(0, 1.0), (50, 10.0), (100, 100.0)])], "t", "step", "loss", log_y=True)
-    pts = [tuple(map(float, p.split(","))) for p in re.search(r'points="([^"]+)"', svg).group(1).split()]
-    xs, ys = zip(*pts)
-    assert xs[0] < xs[1] < xs[2] and ys[0] > ys[1] > ys[2]  # x to the right, y upwards (SVG rows run down)
-    assert abs((ys[0] - ys[1]) - (ys[1] - ys[2])) < 0.2  # equal ratios are equal steps on a log axis
-    assert "a &lt;b&gt;" in svg and svg_plot([], "t", "x", "y") == ""
 
 
 def _write_scene(folder: Path, t: int, n_predicted: int, n_oracle: int) -> None:

@@ -19,7 +19,7 @@ from omegaconf import OmegaConf
 from test_faults import _arrays
 from test_train import cfg, data_dir  # noqa: F401  (data_dir: the tiny demos fixture)
 
-from cliport6d.cluster import ClusterError, connect
+from cliport6d.cluster import ClusterError, Session
 from cliport6d.data.episodes import list_episodes
 from cliport6d.data.generate import DemoJob, generate
 from cliport6d.eval import evaluate
@@ -90,7 +90,8 @@ def test_a_worker_killed_mid_episode_is_retried_on_a_two_node_cluster(tmp_path):
         cmd = [sys.executable, str(ROOT / "scripts" / "demos.py"), f"task={TASK}", "split=train", f"n={n}",
                f"data_dir={tmp_path / 'ray'}", "backend=ray", f"ray.address={cluster.address}", *TINY]
         log = tmp_path / "demos.log"  # a file, not a pipe nobody reads while the run goes on
-        p = subprocess.Popen(cmd, cwd=ROOT, stdout=log.open("w"), stderr=subprocess.STDOUT)
+        with log.open("w") as out:
+            p = subprocess.Popen(cmd, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT)
         killed, seen = None, set()
         deadline = time.time() + 600
         while killed is None and p.poll() is None and time.time() < deadline:
@@ -98,8 +99,8 @@ def test_a_worker_killed_mid_episode_is_retried_on_a_two_node_cluster(tmp_path):
             seen |= {t.split(b"\0")[0] for t in titles.values()}
             running = [pid for pid, t in titles.items() if b"_ray_episode" in t]
             # once an episode is written every worker has built its simulator: the next ones are mid-episode
-            if running and list(folder.glob("*.h5")):
-                os.kill(running[0], signal.SIGKILL)
+            if running and list(folder.glob("*.h5")) and b"_ray_episode" in _ray_titles().get(running[0], b""):
+                os.kill(running[0], signal.SIGKILL)  # its title read again just before: still in a task
                 killed = running[0]
             time.sleep(0.02)
         p.wait(timeout=600)
@@ -145,5 +146,19 @@ def test_ray_evaluation_scores_each_seed_as_one_process_and_resumes(tmp_path, da
 def test_an_address_nobody_serves_stops_at_once_naming_it():
     start = time.time()
     with pytest.raises(ClusterError, match=r"ray\.address=127\.0\.0\.1:1.*ray start --head"):
-        connect("127.0.0.1:1", None)
+        Session("127.0.0.1:1", None).connect()
     assert time.time() - start < 30 and not ray.is_initialized()
+    with pytest.raises(ValueError, match=r"ray.num_cpus=0: a Ray instance needs at least 1 CPU"):
+        Session(None, 0)
+
+
+def test_nothing_left_to_do_starts_no_ray(tmp_path, monkeypatch):
+    """A re-run with every episode written, or every seed journaled, connects to no cluster."""
+    def refuse(self):
+        raise AssertionError("Ray was started with nothing to run")
+
+    monkeypatch.setattr(Session, "connect", refuse)
+    generate(_job(tmp_path / "data"), n=1)
+    assert generate(_job(tmp_path / "data"), n=1, backend="ray").existing == 1
+    with pytest.raises(ValueError, match="unknown backend='rya'"):
+        generate(_job(tmp_path / "data"), n=1, backend="rya")

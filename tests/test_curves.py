@@ -38,6 +38,17 @@ def test_metrics_and_val_scores(tmp_path):
     assert [(v["step"], v["mean_score"]) for v in val_scores(tmp_path / "run")] == [(20, 40.0), (30, 65.0)]
 
 
+def test_a_multi_task_run_has_val_scores_per_task(tmp_path):
+    run = tmp_path / "run"
+    _write_run(run)
+    other = {"task": "other-task", "split": "val", "agent": "model", "step": 20, "privileged": False,
+             "checkpoint": "step0000020.pt", "summary": {"mean_score": 10.0, "ci95": 1.0, "success_rate": 0.1, "n_episodes": 20}}
+    (run / "results" / "other-task-val-model-n10-step0000020.pt.json").write_text(json.dumps(other))
+    assert [(v["task"], v["step"], v["mean_score"]) for v in val_scores(run)] == [
+        ("other-task", 20, 10.0), (TASK, 20, 40.0), (TASK, 30, 65.0)]
+    assert plot_run(run).is_file()
+
+
 def test_curves_png(tmp_path):
     from PIL import Image
 

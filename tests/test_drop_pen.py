@@ -1,34 +1,22 @@
-"""drop-pen: which holder the instruction names, "in the holder" read from the simulator, the wrong
-holder scoring as failure. (tests/test_tasks.py runs one oracle episode per variant.)"""
+"""drop-pen: which holder the instruction names, "in the holder" read from the simulator.
+(tests/test_tasks.py runs one oracle episode per variant, and drops the pen into the wrong holder.)"""
 
 import numpy as np
 import pytest
-import sapien
 
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.sim.holders import PEN_LENGTH, PEN_WIDTH, pen_axis
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.robot import Executor
+from conftest import base_color, episodes, teleport
 
 COLOR, SIZE, RELATIVE = "drop-pen-color", "drop-pen-size", "drop-pen-relative"
 UPRIGHT = [float(np.cos(-np.pi / 4)), 0.0, float(np.sin(-np.pi / 4)), 0.0]  # the pen's axis (local x) along +z
 
 
-def base_color(actor) -> list[float]:
-    rb = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(rb.render_shapes[0].material.base_color)
-
-
-def put_pen(u, xyz, q=UPRIGHT) -> None:
-    u.pen.set_pose(sapien.Pose(p=[float(v) for v in xyz], q=list(q)))
-
-
 def test_colour_instruction_names_the_holder_of_that_colour(envs):
-    env = envs(COLOR)
     counts = set()
-    for seed in range(4):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(envs(COLOR), 4):
         info = u.episode_info()
         counts.add(len(u.holders))
         assert u.instruction() == f"put the pen into the {info['target_color']} holder"
@@ -40,11 +28,8 @@ def test_colour_instruction_names_the_holder_of_that_colour(envs):
 
 
 def test_size_instruction_names_the_holder_of_that_size(envs):
-    env = envs(SIZE)
     asked = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(envs(SIZE), 6):
         which = u.episode_info()["target_size"]
         asked.add(which)
         assert u.instruction() == f"put the pen into the {which} holder"
@@ -57,11 +42,8 @@ def test_size_instruction_names_the_holder_of_that_size(envs):
 
 
 def test_relative_instruction_names_the_neighbour_on_that_side(envs):
-    env = envs(RELATIVE)
     sides = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(envs(RELATIVE), 6):
         info = u.episode_info()
         sides.add(info["side"])
         assert u.instruction() == (f"put the pen into the holder to the {info['side']} of the "
@@ -97,43 +79,28 @@ def test_in_the_holder_is_read_from_the_simulator(envs):
     spec = u.holder_specs[u.target]
     floor = spec.floor + PEN_LENGTH / 2 + 0.002
     # Standing in the named holder: success, from the pen's simulated pose after physics ran.
-    put_pen(u, target + [0.0, 0.0, floor])
+    teleport(u.pen, target + [0.0, 0.0, floor], q=UPRIGHT)
     ex.hold(0.5)
     assert u.pen_in(u.target) and u.success() and u.reward() == 1.0
     # Leaning against the wall (its bottom at one side of the floor) still counts.
     tilt = np.deg2rad(20.0)
     q = [float(np.cos((-np.pi / 2 + tilt) / 2)), 0.0, float(np.sin((-np.pi / 2 + tilt) / 2)), 0.0]
-    put_pen(u, target + [0.012, 0.0, floor], q)
+    teleport(u.pen, target + [0.012, 0.0, floor], q=q)
     ex.hold(0.5)
     assert np.degrees(np.arccos(abs(pen_axis(u.pen)[2]))) > 5.0  # it did lean
     assert u.success()
     # Standing upright on the table just outside the wall: no.
-    put_pen(u, target + [spec.outer_radius + 0.02, 0.0, PEN_LENGTH / 2 + 0.002])
+    teleport(u.pen, target + [spec.outer_radius + 0.02, 0.0, PEN_LENGTH / 2 + 0.002], q=UPRIGHT)
     ex.hold(0.3)
     assert not u.pen_in(u.target) and not u.success() and u.reward() == 0.0
     # Lying across the rim (its centre over the holder, but above the rim and not upright): no.
-    u.pen.set_pose(sapien.Pose(p=[float(target[0]), float(target[1]), spec.height + PEN_WIDTH / 2 + 0.002]))
+    teleport(u.pen, [target[0], target[1], spec.height + PEN_WIDTH / 2 + 0.002])
     ex.hold(0.3)
     assert actor_pose(u.pen).position[2] > spec.height
     assert not u.success() and u.reward() == 0.0
     # Standing in another holder: not the named one.
     other = next(i for i in range(len(u.holders)) if i != u.target)
-    put_pen(u, actor_pose(u.holders[other]).position + [0.0, 0.0, floor])
+    teleport(u.pen, actor_pose(u.holders[other]).position + [0.0, 0.0, floor], q=UPRIGHT)
     ex.hold(0.5)
     assert u.pen_in(other) and not u.pen_in(u.target) and not u.success()
 
-
-def test_dropping_the_pen_into_the_wrong_holder_fails(envs):
-    env = envs(COLOR)
-    env.reset(seed=2)
-    u = env.unwrapped
-    ex = Executor(env)
-    other = next(i for i in range(len(u.holders)) if i != u.target)
-    action = u.drop_action(other)
-    assert len(action) <= 8
-    res = ex.execute(action)
-    assert res.ok, res.reason
-    assert u.pen_in(other) and not u.success()
-    # Grasping and lifting the pen earned its (latched) partial credit; the wrong holder nothing more.
-    assert u.reward() == pytest.approx(0.4)
-    assert u.oracle() is None  # a pen standing in a holder cannot be grasped top-down again

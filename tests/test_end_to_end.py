@@ -211,7 +211,7 @@ def test_browser_renders_in_chromium(tiny_run, tmp_path_factory):
     run("report.py", str(out), str(tiny_run.run / "results"))
     index = out / "index.html"
     dom = _headless(index, tmp_path / "profile", "--dump-dom").stdout
-    assert "<table>" in dom and "oracle (privileged)" in dom and dom.count("<svg") == 2
+    assert "<table>" in dom and "oracle (privileged)" in dom and dom.count('alt="learning curves"') == 1
     pages = sorted({p for tag, p in local_references(index) if tag == "a" and p.suffix == ".html"})
     assert len(pages) == 5  # one per result JSON (2 val, 3 test), from the table and the run's list
     for page in [index, *pages]:

@@ -264,6 +264,38 @@ def test_demos_are_the_same_arrays_with_one_or_two_workers(tmp_path):
             assert np.array_equal(x[k], y[k]), f"{a.name}: {k} differs between workers=1 and workers=2"
 
 
+@pytest.mark.slow
+def test_an_episode_does_not_depend_on_what_its_process_ran_before():
+    """The planner's random streams (the C library's rand() behind mplib's inverse-kinematics
+    restarts, OMPL's seeds behind RRTConnect) carry over from episode to episode in a worker: the
+    rollout reseeds them from the episode's seed, so leaving them in two different states before
+    the same seed changes nothing. (Episode 57's oracle draws from them; before the reseed two
+    workers=2 runs of 100 demos differed in 13 episodes.)"""
+    import numpy as np
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    from cliport6d.data import generate as gen
+    from cliport6d.sim.robot import reseed_planner
+    from cliport6d.sim.cameras import CONFIG_DIR, load_rig_config
+
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        mode = OmegaConf.to_container(compose("train", overrides=["mode=planar_tiny"]).mode)
+    gen._setup(gen.DemoJob(TASK, "train", "unused", mode, dict(load_rig_config("five"), width=64, height=64)))
+    env = gen._WORKER["env"].unwrapped
+    runs = []
+    for scramble in (1, 987654):
+        reseed_planner(scramble)  # the streams as other episodes could have left them
+        _, _, why, _ = gen._episode(57)
+        assert why is None
+        # the whole final state: a difference in the planner's paths moves the arm and what it dropped
+        runs.append({name: actor.pose.raw_pose.numpy().copy() for name, actor in env.scene.actors.items()}
+                    | {"qpos": env.agent.robot.get_qpos().numpy().copy()})
+    assert runs[0].keys() == runs[1].keys()
+    for k in runs[0]:
+        assert np.array_equal(runs[0][k], runs[1][k]), f"{k} ends elsewhere"
+
+
 def test_same_config_and_seed_give_the_same_losses_on_one_thread(tmp_path, data_dir):  # noqa: F811
     """Training is a function of its config and seed: the same first losses, bit for bit, on one
     thread. With more threads a reduction's order can change from run to run (oneDNN and OpenMP
@@ -328,6 +360,7 @@ def test_best_checkpoint_ignores_decoys_and_breaks_ties_by_the_later_step(tmp_pa
     ("train.py", "augment=maybe", "augment='maybe': expected a boolean"),
     ("eval.py", "n_episodes=1.5", "n_episodes=1.5: expected an integer"),
     ("train.py", "task=no-such-task", "unknown task"),
+    ("train.py", "time_limit_min=30", "time_limit_min=30: this option was removed; use train_minutes=M"),
 ])
 def test_a_bad_override_stops_naming_the_key(tmp_path, script, override, words):
     data = [f"data_dir={tmp_path}"] if script == "train.py" else []

@@ -21,7 +21,7 @@ from cliport6d.models import (
     CheckpointError, InputShapeError, ModelConfigError, WeightsUnavailableError, build_model, load_checkpoint,
     save_checkpoint,
 )
-from cliport6d.models.encoders import check_weights
+from cliport6d.models.weights import check_weights
 from cliport6d.models import blocks
 from cliport6d.models.blocks import Conv2d
 from cliport6d.models import transport as transport_mod
@@ -622,7 +622,7 @@ def test_language_match_learns_which_pixels_a_word_names():
     """LanguageMatch alone, trained on scenes of coloured pixels with one word per colour, ranks the
     named colour's pixels above all others on new scenes, and another colour's when given that
     colour's word: what it learns is a colour-word map, not a scene."""
-    from cliport6d.models.fusion import LanguageMatch
+    from cliport6d.models.combine import LanguageMatch
 
     torch.manual_seed(0)
     palette = torch.rand(5, 3)

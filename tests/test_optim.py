@@ -224,7 +224,9 @@ def test_8bit_update_runs_eagerly_under_a_dispatch_mode_and_matches_the_compiled
     _fit(compiled, a, 3)
     with FlopCounterMode(display=False):
         _fit(eager, b, 3)
-    assert all(torch.allclose(p, q, rtol=0, atol=1e-6) for p, q in zip(compiled.parameters(), eager.parameters()))
+    # A moment code on a rounding boundary may round the other way (below): that step's update then
+    # differs by about one code step of the 127 per side (lr / 127), so 3 steps stay within 3 lr / 127.
+    assert all(torch.allclose(p, q, rtol=0, atol=3 * 1e-3 / 127) for p, q in zip(compiled.parameters(), eager.parameters()))
     for p, q in zip(compiled.parameters(), eager.parameters()):
         if p.numel() >= MIN_INT8_NUMEL:  # codes agree but for values on a rounding boundary
             assert (a.state[p]["exp_avg_q"] != b.state[q]["exp_avg_q"]).float().mean() < 1e-3

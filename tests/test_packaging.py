@@ -47,3 +47,13 @@ def test_the_wheel_installed_alone_makes_demos_and_trains(tmp_path):
        "data_dir=data", "run_dir=run", "threads=2", "mode=planar_tiny", cwd=work, env=env)
     assert (work / "run" / "checkpoints" / "last.pt").is_file()
     assert "name: transporter_lang_cpu" in (work / "run" / "config.yaml").read_text()
+
+
+def test_the_wheel_lists_every_subpackage():
+    """setuptools takes the packages named in pyproject.toml, so a new subpackage left off the list
+    would be missing from the wheel."""
+    import tomllib
+
+    listed = set(tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(ROOT).parts) for p in (ROOT / "cliport6d").rglob("__init__.py")}
+    assert found <= listed, f"add to [tool.setuptools] packages: {sorted(found - listed)}"

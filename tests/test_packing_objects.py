@@ -1,18 +1,17 @@
 """Packing LIBERO's household objects (CLIPort's google-objects tasks): the catalogue, its seen /
-unseen split, textured meshes, credit read back from the simulator, and a wrong object packed.
-(tests/test_tasks.py runs one oracle episode and the reset check of every variant.)"""
+unseen split, textured meshes, credit read back from the simulator. (tests/test_tasks.py runs one
+oracle episode and the reset check of every variant, and packs a wrong object.)"""
 
 import numpy as np
 import pytest
 import sapien
 
 from cliport6d.sim import household
+from cliport6d.sim.gripper import GRIPPER_MAX_OPENING
 from cliport6d.sim.household import (CATALOGUE, HELD_OUT_OBJECTS, SEEN_OBJECTS, MissingAssetsError, assets_root,
                                      geometry, object_set)
-from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.robot import Executor
-from cliport6d.sim.shapes import GRIPPER_MAX_OPENING
-from cliport6d.task import episode_seed
+from cliport6d.sim.objects import actor_pose
+from conftest import episodes, teleport
 
 SEQ = "packing-seen-objects-seq"
 GROUP = "packing-seen-objects-group"
@@ -52,10 +51,8 @@ def test_missing_assets_name_the_package_and_the_fix(monkeypatch):
                                              ("packing-unseen-objects-seq", "test", HELD_OUT_OBJECTS),
                                              ("packing-unseen-objects-group", "test", HELD_OUT_OBJECTS)])
 def test_episodes_draw_from_the_split(envs, name, split, pool):
-    env = envs(name, split)
-    for i in range(3):
-        env.reset(seed=episode_seed(split, i))
-        assert set(env.unwrapped.episode_info()["objects"]) <= set(pool)
+    for u in episodes(envs(name, split), 3, split):
+        assert set(u.episode_info()["objects"]) <= set(pool)
 
 
 def test_objects_are_textured_scans_with_box_collisions(envs):
@@ -76,15 +73,11 @@ def test_objects_are_textured_scans_with_box_collisions(envs):
 
 
 def test_seq_credit_counts_packed_objects_in_order(envs):
-    env = envs(SEQ)
-    seed = next(s for s in range(40) if (env.reset(seed=s), env.unwrapped.n_pack)[1] >= 2)
-    env.reset(seed=seed)
-    u = env.unwrapped
+    u = next(u for u in episodes(envs(SEQ), 40) if u.n_pack >= 2)
     n = u.n_pack
 
     def put(k):
-        xy = u.slots[k]
-        u.objects[k].set_pose(sapien.Pose(p=[float(xy[0]), float(xy[1]), 0.0045], q=yaw_quat(u.container_yaw + np.pi / 2)))
+        teleport(u.objects[k], [*u.slots[k], 0.0045], u.container_yaw + np.pi / 2)
 
     assert u.reward() == 0.0 and u.instruction() == f"pack the {u.names[0]} in the brown box"
     put(1)  # out of order: no credit yet, and the instruction still names the first
@@ -97,7 +90,7 @@ def test_seq_credit_counts_packed_objects_in_order(envs):
     assert u.success()
     # above the box (held, or lying on the others) is not inside
     centre = actor_pose(u.container).position[:2]
-    u.objects[0].set_pose(sapien.Pose(p=[*map(float, centre), 0.2], q=[1, 0, 0, 0]))
+    teleport(u.objects[0], [*centre, 0.2])
     assert not u.success()
 
 
@@ -110,13 +103,3 @@ def test_group_names_the_repeated_object(envs):
     assert u.instruction() == f"pack all the {goal} objects in the brown box"
     assert u.max_steps == 3
 
-
-def test_packing_a_distractor_earns_nothing(envs):
-    env = envs(SEQ)
-    env.reset(seed=2)
-    u = env.unwrapped
-    d = u.n_pack  # the first distractor
-    res = Executor(env).execute(u.pack_action(d))
-    assert res.ok, res.reason
-    assert u._inside(d), "the distractor should now be in the box"
-    assert u.reward() == 0.0 and not u.success()

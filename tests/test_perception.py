@@ -3,7 +3,7 @@ import pytest
 
 from cliport6d.geometry import HeightmapSpec
 from cliport6d.perception import PointCloud, backproject, fuse, fuse_reference, fuse_views, merge_views
-from cliport6d.perception.fusion import Z_MIN_TOLERANCE
+from cliport6d.perception.topdown import Z_MIN_TOLERANCE
 
 SPEC = HeightmapSpec(((-0.365, 0.135), (-0.5, 0.5), (0.0, 0.3)), 0.003125)
 

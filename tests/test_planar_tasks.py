@@ -11,12 +11,13 @@ import pytest
 import sapien
 
 from cliport6d.actions import pick_place
-from cliport6d.colors import COLORS, UNSEEN_COLORS, rgba
-from cliport6d.sim.objects import actor_pose, yaw_quat
+from cliport6d.colors import UNSEEN_COLORS
+from cliport6d.sim.gripper import MAX_GRASP_WIDTH, finger_clearance
+from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.robot import Executor
-from cliport6d.sim.shapes import (HELD_OUT_SHAPES, MAX_GRASP_WIDTH, SHAPE_NAMES, TRAIN_SHAPES, finger_clearance,
-                                  make_shape, rot2, shape_set)
+from cliport6d.sim.shapes import HELD_OUT_SHAPES, SHAPE_NAMES, TRAIN_SHAPES, make_shape, rot2, shape_set
 from cliport6d.task import episode_seed
+from conftest import color_of, episodes, teleport
 
 PYRAMID = "stack-block-pyramid-seq-seen-colors"
 HANOI = "towers-of-hanoi-seq-seen-colors"
@@ -37,22 +38,6 @@ def executor(envs):
         return made[id(env)]
 
     return get
-
-
-def teleport(actor, xyz, yaw=0.0):
-    actor.set_pose(sapien.Pose(p=[float(v) for v in xyz], q=yaw_quat(yaw)))
-
-
-def actor_rgba(actor) -> list[float]:
-    body = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    shape = body.render_shapes[0]
-    mat = shape.material if hasattr(shape, "material") else shape.parts[0].material
-    return [round(float(c), 3) for c in mat.base_color]
-
-
-def color_of(actor) -> str:
-    rgba_ = actor_rgba(actor)
-    return next(c for c in COLORS if np.allclose(rgba(c), rgba_, atol=2e-3))
 
 
 def module_of(env):
@@ -81,14 +66,10 @@ def test_every_shape_is_graspable_top_down(name):
 def test_shape_tasks_respect_the_split(envs, name, splits):
     for split in splits:
         allowed = TRAIN_SHAPES if split == "train" else HELD_OUT_SHAPES
-        env = envs(name, split)
-        for i in range(2):
-            env.reset(seed=episode_seed(split, i))
-            info = env.unwrapped.episode_info()
-            shapes = info["shapes"]
+        for u in episodes(envs(name, split), 2, split):
+            shapes = u.episode_info()["shapes"]
             assert set(shapes) <= set(allowed), (split, shapes)
-            instr = env.unwrapped.instruction()
-            assert any(s in instr for s in shapes)
+            assert any(s in u.instruction() for s in shapes)
 
 
 def test_unseen_colour_variants_use_unseen_colours_at_test(envs):

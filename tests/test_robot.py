@@ -9,7 +9,7 @@ import sapien
 
 from cliport6d.actions import Keypoint, KeypointSequence
 from cliport6d.geometry import Pose
-from cliport6d.sim.robot import PANDA_REACH, TABLE_CLEARANCE, Executor
+from cliport6d.sim.robot import PANDA_REACH, TABLE_CLEARANCE, Executor, reseed_planner
 from cliport6d.sim.scene import HOME_QPOS
 
 
@@ -100,6 +100,7 @@ def test_an_unreachable_pose_is_executed_turned_a_half_turn(executor):
     asked to, on the same tool axis. (Without it the move fails in a fresh executor, but not always
     after other moves: the screw walk from another posture can get there.)"""
     executor.env.reset(seed=0)
+    reseed_planner(0)  # the IK's random restarts below draw from it: the same draws whatever ran before
     unreachable = Keypoint.from_euler([-0.205, -0.043, 0.214], (0.0, 3 * np.pi / 4, -3.05), approach=0.0)
     goal = unreachable.tcp_pose()
     base_goal = executor.planner.transform_goal_to_wrt_base(np.hstack([goal.position, goal.quat]))

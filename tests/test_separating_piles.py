@@ -6,7 +6,6 @@ import sys
 
 import numpy as np
 import pytest
-import sapien
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, PUSH_HEIGHT, push
 from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS
@@ -15,9 +14,8 @@ from cliport6d.diagnose import landing
 from cliport6d.geometry import HeightmapSpec, wrap_angle
 from cliport6d.policy import OraclePolicy, PlanarPrimitive
 from cliport6d.rollout import observe
-from cliport6d.sim.objects import WORKSPACE_X, WORKSPACE_Y, actor_pose, yaw_quat
-from cliport6d.sim.robot import Executor
-from cliport6d.task import episode_seed
+from cliport6d.sim.objects import WORKSPACE_X, WORKSPACE_Y, actor_pose
+from conftest import episodes, teleport
 
 SEEN, UNSEEN = "separating-piles-seen-colors", "separating-piles-unseen-colors"
 MODE = {"heightmap": {"bounds": [[-0.365, 0.135], [-0.5, 0.5], [0.0, 0.3]], "pixel_size": 0.003125},
@@ -29,9 +27,9 @@ def module(env):
     return sys.modules[type(env.unwrapped).__module__]
 
 
-def teleport(env, block, xy):
+def stand_block(env, block, xy) -> None:
     """Stand ``block`` upright at world ``xy`` on the table."""
-    block.set_pose(sapien.Pose(p=[float(xy[0]), float(xy[1]), module(env).BLOCK_HALF + 0.001], q=yaw_quat(0.0)))
+    teleport(block, [xy[0], xy[1], module(env).BLOCK_HALF + 0.001])
 
 
 def zone_point(u, zone: int, local_xy) -> np.ndarray:
@@ -44,10 +42,8 @@ def zone_point(u, zone: int, local_xy) -> np.ndarray:
                                                   (UNSEEN, "train", SEEN_COLORS), (UNSEEN, "test", UNSEEN_COLORS)])
 def test_colours_instruction_and_layout(envs, name, split, palette):
     env = envs(name, split)
-    u = env.unwrapped
     m = module(env)
-    for i in range(4):
-        env.reset(seed=episode_seed(split, i))
+    for u in episodes(env, 4, split):
         info = u.episode_info()
         colours = (info["block_color"], info["square_color"], info["distractor_color"])
         assert len(set(colours)) == 3 and set(colours) <= set(palette)
@@ -79,17 +75,17 @@ def test_reward_is_the_fraction_of_blocks_inside_the_target_zone(envs):
     n = len(u.blocks)
     assert landing(u, u.oracle()[0].position[:2]) == "block to push"  # the sweep starts just behind one
     for k in range(5):  # five blocks near the target zone's corner: inside in its frame, not in the world's axes
-        teleport(env, u.blocks[k], zone_point(u, 0, [0.065, 0.065 - 0.02 * k]))
+        stand_block(env, u.blocks[k], zone_point(u, 0, [0.065, 0.065 - 0.02 * k]))
     for k in range(5, 8):  # three into the distractor zone: no credit
-        teleport(env, u.blocks[k], zone_point(u, 1, [0.0, 0.03 * (k - 6)]))
-    teleport(env, u.blocks[8], zone_point(u, 0, [0.085, 0.0]))  # just outside the target's edge
+        stand_block(env, u.blocks[k], zone_point(u, 1, [0.0, 0.03 * (k - 6)]))
+    stand_block(env, u.blocks[8], zone_point(u, 0, [0.085, 0.0]))  # just outside the target's edge
     assert u.reward() == pytest.approx(5 / n)
     assert not u.success() and u.oracle() is not None
     assert u.evaluate()["reward"].item() == pytest.approx(5 / n)
     roles = u.object_roles()
     assert len(roles["block to push"]) == n - 5 and roles["target zone"] == [u.target_zone]
     for k, block in enumerate(u.blocks):
-        teleport(env, block, zone_point(u, 0, [0.02 * (k % 6) - 0.05, 0.02 * (k // 6) - 0.05]))
+        stand_block(env, block, zone_point(u, 0, [0.02 * (k % 6) - 0.05, 0.02 * (k // 6) - 0.05]))
     assert u.reward() == 1.0 and u.success() and u.oracle() is None
 
 
@@ -114,8 +110,8 @@ def test_executor_pushes_a_block_with_closed_fingers(task_runs):
     env.reset(seed=0)
     block = u.blocks[0]
     for k, other in enumerate(u.blocks[1:]):  # the rest out of the way, beyond the arm's side of the table
-        teleport(env, other, [-0.3 + 0.03 * (k % 10), 0.45 + 0.03 * (k // 10)])
-    teleport(env, block, [-0.1, 0.0])
+        stand_block(env, other, [-0.3 + 0.03 * (k % 10), 0.45 + 0.03 * (k // 10)])
+    stand_block(env, block, [-0.1, 0.0])
     start = actor_pose(block).position
     action = push([-0.1, -0.04, PUSH_HEIGHT], [-0.1, 0.08, PUSH_HEIGHT])
     assert [kp.push for kp in action] == [True, True] and action[1].straight and action[1].speed < 1

@@ -1,30 +1,26 @@
 """Shape-sorter tasks: the sorter's geometry, the instruction naming the right object, state read
-from the simulator, and what scores as failure (wrong object, wrong hole, wrong yaw).
+from the simulator, and a wrong yaw scoring as failure.
 
-(tests/test_tasks.py already runs one oracle episode per registered task, these included.)
+(tests/test_tasks.py already runs one oracle episode per registered task, these included, and
+inserts the wrong object and the named one through the wrong hole.)
 """
 
 import sys
 
 import numpy as np
 import pytest
-import sapien
 
 from cliport6d.colors import rgba
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.shapes import make_shape, rot2
 from cliport6d.sim.sorter import SorterGeometry, grow_convex, plate_pieces, sorter_meshes
+from conftest import base_color, episodes, teleport
 
 SHAPE = "place-into-shape-sorter-shape"
 
 
 def _area(p: np.ndarray) -> float:
     return 0.5 * float((p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]).sum())
-
-
-def base_color(actor) -> list[float]:
-    rb = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(rb.render_shapes[0].material.base_color)
 
 
 def module_of(u):
@@ -61,9 +57,7 @@ def test_sorter_is_convex_parts_and_rejects_holes_it_cannot_hold():
 # ---- language ------------------------------------------------------------------------------------------
 def test_instruction_names_the_target_object(task_runs):
     env, _ = task_runs(SHAPE)
-    for seed in range(3):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 3):
         info = u.episode_info()
         words = info["object_words"]
         assert len(set(words)) == 3 and u.instruction() == f"put the {words[u.target]} into the shape sorter"
@@ -72,18 +66,14 @@ def test_instruction_names_the_target_object(task_runs):
         assert sorted(info["hole_shapes"]) != sorted(info["object_shapes"]) and set(info["object_shapes"]) < set(info["hole_shapes"])
         assert [info["hole_shapes"][c] for c in u.cells] == info["object_shapes"]
     env, _ = task_runs("place-into-shape-sorter-color")
-    for seed in range(3):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 3):
         colour = u.episode_info()["object_colors"][u.target]
         assert u.instruction() == f"put the {colour} object into the shape sorter"
         assert base_color(u.objects[u.target]) == pytest.approx(rgba(colour), abs=1e-6)
         assert len(set(u.episode_info()["object_colors"])) == 3
     env, _ = task_runs("place-into-shape-sorter-relative")
     sides = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         info = u.episode_info()
         sides.add(info["side"])
         assert u.instruction() == f"put the object to the {info['side']} of the {info['reference_word']} into the shape sorter"
@@ -102,44 +92,24 @@ def test_sorter_state_is_read_from_the_simulator(task_runs):
     obj, t = u.objects[u.target], u.target
     syaw = u.episode_info()["sorter_yaw"]
     # Dropped straight into its own chamber: success.
-    obj.set_pose(sapien.Pose(p=[*u.hole_xy[t], 0.001], q=[np.cos(syaw / 2), 0, 0, np.sin(syaw / 2)]))
+    teleport(obj, [*u.hole_xy[t], 0.001], syaw)
     ex.hold(0.3)
     assert u.chamber(t) == u.cells[t] and u.success()
     # In another chamber (a neighbouring cell): not success.
     other = next(c for c in range(4) if c != u.cells[t])
     centre = u.sorter_pose.transform_points(np.array([[*module_of(u).SORTER.cell_centres()[other], 0.001]]))[0]
-    obj.set_pose(sapien.Pose(p=centre.tolist(), q=[1, 0, 0, 0]))
+    teleport(obj, centre)
     ex.hold(0.3)
     assert u.chamber(t) == other and not u.success()
     # Above its own hole, on top of the sorter: not inside.
-    obj.set_pose(sapien.Pose(p=[*u.hole_xy[t], module_of(u).SORTER.height + 0.05], q=[1, 0, 0, 0]))
+    teleport(obj, [*u.hole_xy[t], module_of(u).SORTER.height + 0.05])
     assert u.chamber(t) is None and not u.success()
 
 
-def test_inserting_the_wrong_object_fails(task_runs):
+def test_the_wrong_yaw_does_not_go_in(task_runs):
+    """Its own hole, but turned half its symmetry period away from the hole's yaw: it does not fit."""
     env, ex = task_runs(SHAPE)
-    env.reset(seed=0)
-    u = env.unwrapped
-    wrong = next(i for i in range(3) if i != u.target)
-    res = ex.execute(u.insert_action(wrong, wrong))  # a distractor through its own hole
-    assert res.ok, res.reason
-    assert u.chamber(wrong) == u.cells[wrong]  # the action did what it was told...
-    assert not u.success() and u.reward() == 0.0  # ...which earns nothing
-
-
-def test_wrong_hole_or_wrong_yaw_does_not_go_in(task_runs):
-    env, ex = task_runs(SHAPE)
-    env.reset(seed=0)
-    u = env.unwrapped
-    t = u.target
-    wrong = next(i for i in range(3) if i != t)  # the named object at another object's hole
-    res = ex.execute(u.insert_action(t, wrong))
-    assert res.ok, res.reason
-    assert u.chamber(t) != u.cells[t] and not u.success()
-    assert u.reward() == pytest.approx(0.5)  # grasped and lifted: partial credit only
-    # Its own hole, but turned half its symmetry period away from the hole's yaw: it does not fit.
-    for seed in range(10):
-        env.reset(seed=seed)
+    for u in episodes(env, 10):
         if u.specs[u.target].name in ("square", "diamond"):
             break
     else:

@@ -1,6 +1,7 @@
 """6-DoF tasks: what scores as failure, particle counting, articulation state read from the simulator.
 
-(tests/test_tasks.py already runs one oracle episode per registered task, these included.)
+(tests/test_tasks.py already runs one oracle episode per registered task, these included, and acts
+on their wrong targets.)
 """
 
 import numpy as np
@@ -9,15 +10,10 @@ import sapien
 import torch
 
 from cliport6d.colors import SEEN_COLORS, UNSEEN_COLORS, rgba
+from cliport6d.named_objects import SHAPE_WORDS
 from cliport6d.sim import particles as P
-from cliport6d.sim.named_objects import SHAPE_WORDS
 from cliport6d.sim.objects import actor_pose
-from cliport6d.task import episode_seed
-
-
-def base_color(actor) -> list[float]:
-    rb = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(rb.render_shapes[0].material.base_color)
+from conftest import base_color, episodes, teleport
 
 
 # ---- pouring -------------------------------------------------------------------------------------------
@@ -26,9 +22,7 @@ POUR = "pour-water-color-seen-colors"
 
 def test_pour_instruction_names_the_target_container(task_runs):
     env, _ = task_runs(POUR)
-    for seed in range(3):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 3):
         colour = u.episode_info()["target_color"]
         assert u.instruction() == f"pour the water into the {colour} container"
         # The container the task scores is the one of that colour in the rendered scene, and it is unique.
@@ -39,9 +33,8 @@ def test_pour_instruction_names_the_target_container(task_runs):
 
 def test_pour_unseen_variant_names_unseen_colours_at_test(task_runs):
     env, _ = task_runs("pour-water-color-unseen-colors", "test")
-    for i in range(3):
-        env.reset(seed=episode_seed("test", i))
-        assert env.unwrapped.episode_info()["target_color"] in UNSEEN_COLORS
+    for u in episodes(env, 3, "test"):
+        assert u.episode_info()["target_color"] in UNSEEN_COLORS
     env, _ = task_runs("pour-water-color-unseen-colors", "train")
     env.reset(seed=0)
     assert env.unwrapped.episode_info()["target_color"] in SEEN_COLORS
@@ -50,9 +43,7 @@ def test_pour_unseen_variant_names_unseen_colours_at_test(task_runs):
 def test_pour_size_names_the_container_of_that_size(task_runs):
     env, _ = task_runs("pour-water-size")
     asked = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         which = u.episode_info()["target_size"]
         asked.add(which)
         assert u.instruction() == f"pour the water into the {which} container"
@@ -69,10 +60,7 @@ def test_pour_size_unseen_sizes_holds_out_the_evaluated_radii(task_runs):
         env, _ = task_runs("pour-water-size-unseen-sizes", split)
         u = env.unwrapped
         assert u.sizes == "unseen"
-        for i in range(3):
-            env.reset(seed=episode_seed(split, i))
-            radii = sorted(u.container_radii[id(c)] for c in u.containers)
-            ranges.setdefault(split, []).append(radii)
+        ranges[split] = [sorted(u.container_radii[id(c)] for c in u.containers) for u in episodes(env, 3, split)]
     small, large = type(u).SMALL_RADII, type(u).LARGE_RADII
     mid_small, mid_large = sum(small) / 2, sum(large) / 2
     for s, l in ranges["train"]:
@@ -83,9 +71,7 @@ def test_pour_size_unseen_sizes_holds_out_the_evaluated_radii(task_runs):
 
 def test_pour_relative_names_the_neighbour_on_that_side(task_runs):
     env, _ = task_runs("pour-water-relative")
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         info = u.episode_info()
         assert base_color(u.reference) == pytest.approx(rgba(info["reference_color"]), abs=1e-6)
         ys = sorted(actor_pose(c).position[1] for c in u.containers)
@@ -141,9 +127,7 @@ PICK = "pick-cube-color-seen-colors"
 
 def test_pick_instruction_names_the_target_object_and_area(task_runs):
     env, _ = task_runs(PICK)
-    for seed in range(3):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 3):
         info = u.episode_info()
         assert u.instruction() == f"pick up the {info['target_color']} cube and put it in the {info['target_area_color']} area"
         assert base_color(u.objects[u.target]) == pytest.approx(rgba(info["target_color"]), abs=1e-6)
@@ -154,9 +138,8 @@ def test_pick_instruction_names_the_target_object_and_area(task_runs):
 
 def test_pick_unseen_variant_names_unseen_colours_at_test(task_runs):
     env, _ = task_runs("pick-cube-color-unseen-colors", "test")
-    for i in range(3):
-        env.reset(seed=episode_seed("test", i))
-        assert set(env.unwrapped.episode_info()["object_colors"]) <= set(UNSEEN_COLORS)
+    for u in episodes(env, 3, "test"):
+        assert set(u.episode_info()["object_colors"]) <= set(UNSEEN_COLORS)
     env, _ = task_runs("pick-cube-color-unseen-colors", "train")
     env.reset(seed=0)
     assert set(env.unwrapped.episode_info()["object_colors"]) <= set(SEEN_COLORS)
@@ -165,9 +148,7 @@ def test_pick_unseen_variant_names_unseen_colours_at_test(task_runs):
 def test_pick_size_shape_and_relative_name_the_right_object(task_runs):
     env, _ = task_runs("pick-cube-size")
     asked = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         info = u.episode_info()
         asked.add(info["target_size"])
         assert u.instruction().startswith(f"pick up the {info['target_size']} cube and")
@@ -177,16 +158,12 @@ def test_pick_size_shape_and_relative_name_the_right_object(task_runs):
         assert base_color(u.objects[0]) == pytest.approx(base_color(u.objects[1]), abs=1e-6)  # size is the only cue
     assert asked == {"larger", "smaller"}
     env, _ = task_runs("pick-cube-shape")
-    for seed in range(3):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 3):
         words = u.episode_info()["object_words"]
         assert len(set(words)) == 3 and u.instruction().startswith(f"pick up the {words[0]} and")
         assert SHAPE_WORDS[u.specs[u.target].name] == words[0]
     env, _ = task_runs("pick-cube-relative")
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         info = u.episode_info()
         ys = sorted(actor_pose(o).position[1] for o in u.objects)
         ref_y, target_y = actor_pose(u.objects[1]).position[1], actor_pose(u.objects[u.target]).position[1]
@@ -201,28 +178,14 @@ def test_pick_state_is_read_from_the_simulator(task_runs):
     assert not any(u.in_area(o, a) for o in range(3) for a in range(2)) and u.reward() == 0.0
     (c0, yaw0), (c1, _) = u.area_poses
     obj = u.objects[u.target]
-    obj.set_pose(sapien.Pose(p=[*c0, 0.004], q=[1, 0, 0, 0]))
+    teleport(obj, [*c0, 0.004])
     ex.hold(0.3)
     assert u.in_area(u.target, 0) and not u.in_area(u.target, 1) and u.success()
     # 6 cm out along the area's own x axis (it is turned by yaw0): off the board's inner part.
     out = c0 + 0.065 * np.array([np.cos(yaw0), np.sin(yaw0)])
-    obj.set_pose(sapien.Pose(p=[*out, 0.004], q=[1, 0, 0, 0]))
+    teleport(obj, [*out, 0.004])
     ex.hold(0.3)
     assert not u.in_area(u.target, 0) and not u.success()
-
-
-def test_picking_the_wrong_object_or_area_fails(task_runs):
-    env, ex = task_runs(PICK)
-    env.reset(seed=0)
-    u = env.unwrapped
-    res = ex.execute(u.move_action(1, u.target_area))  # a distractor into the named area
-    assert res.ok, res.reason
-    assert u.in_area(1, u.target_area) and not u.success() and u.reward() == 0.0
-    env.reset(seed=0)
-    res = ex.execute(u.move_action(u.target, 1))  # the named object into the other area
-    assert res.ok, res.reason
-    assert u.in_area(u.target, 1) and not u.success()
-    assert u.reward() == pytest.approx(0.5)  # grasped and lifted: partial credit only
 
 
 # ---- stacking ----------------------------------------------------------------------------------------------
@@ -231,27 +194,21 @@ STACK = "stack-cubes-color-seen-colors"
 
 def test_stack_instruction_names_both_objects(task_runs):
     env, _ = task_runs(STACK)
-    for seed in range(3):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 3):
         colours = u.episode_info()["object_colors"]
         assert u.instruction() == f"stack the {colours[u.target]} cube on the {colours[u.base]} cube"
         assert base_color(u.objects[u.target]) == pytest.approx(rgba(colours[u.target]), abs=1e-6)
         assert base_color(u.objects[u.base]) == pytest.approx(rgba(colours[u.base]), abs=1e-6)
     env, _ = task_runs("stack-cubes-size")
     asked = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         words = u.episode_info()["object_size_words"]
         asked.add(words[0])
         assert u.instruction() == f"stack the {words[0]} cube on the {words[1]} cube"
         assert (u.specs[u.target].radius > u.specs[u.base].radius) == (words[0] == "larger")
     assert asked == {"larger", "smaller"}
     env, _ = task_runs("stack-cubes-relative")
-    for seed in range(4):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 4):
         info = u.episode_info()
         assert u.instruction() == (f"stack the cube to the {info['side']} of the {info['reference_color']} cube "
                                    f"on the {info['reference_color']} cube")
@@ -266,26 +223,12 @@ def test_stack_state_is_read_from_the_simulator(task_runs):
     assert not u.stacked(u.target, u.base) and u.reward() == 0.0
     below = actor_pose(u.objects[u.base]).position
     top = u.objects[u.target]
-    top.set_pose(sapien.Pose(p=[below[0], below[1], below[2] + u.specs[u.base].height + 0.002], q=[1, 0, 0, 0]))
+    teleport(top, [below[0], below[1], below[2] + u.specs[u.base].height + 0.002])
     ex.hold(0.4)
     assert u.stacked(u.target, u.base) and u.success()
-    top.set_pose(sapien.Pose(p=[below[0] + 0.025, below[1], below[2] + u.specs[u.base].height + 0.002], q=[1, 0, 0, 0]))
+    teleport(top, [below[0] + 0.025, below[1], below[2] + u.specs[u.base].height + 0.002])
     ex.hold(0.4)
     assert not u.success()  # 2.5 cm off centre (it may rest tilted on the edge or fall off)
-
-
-def test_stacking_the_wrong_object_fails(task_runs):
-    env, ex = task_runs(STACK)
-    env.reset(seed=0)
-    u = env.unwrapped
-    res = ex.execute(u.stack_action(2, u.base))  # the distractor onto the goal cube
-    assert res.ok, res.reason
-    assert u.stacked(2, u.base) and not u.success() and u.reward() == 0.0
-    env.reset(seed=0)
-    res = ex.execute(u.stack_action(u.target, 2))  # the named cube onto the distractor
-    assert res.ok, res.reason
-    assert u.stacked(u.target, 2) and not u.success()
-    assert u.reward() == pytest.approx(0.5)  # grasped and lifted: partial credit only
 
 
 # ---- drawers ---------------------------------------------------------------------------------------------
@@ -331,34 +274,6 @@ def test_drawer_state_is_read_from_the_simulator(task_runs):
     u.cabinet.set_qpos({other: 0.06})
     ex.hold(0.2)
     assert not u.success()
-
-
-def test_opening_the_wrong_drawer_fails(task_runs):
-    env, ex = task_runs("open-drawer")
-    env.reset(seed=0)
-    u = env.unwrapped
-    wrong = next(n for n in u.cabinet.names if n != u.target_name)
-    res = ex.execute(u.drawer_action(wrong, 0.15))
-    assert res.ok, res.reason
-    q = u.drawer_qpos()
-    assert q[wrong] > 0.1  # the action did what it was told...
-    assert q[u.target_name] < 0.01
-    assert not u.success() and u.reward() == 0.0  # ...which earns nothing: wrong handle, wrong drawer
-
-
-def test_closing_the_wrong_drawer_fails(task_runs):
-    env, ex = task_runs("close-drawer")
-    env.reset(seed=1)
-    u = env.unwrapped
-    start = u.drawer_qpos()
-    assert start[u.target_name] > 0.1 and sum(start.values()) == pytest.approx(start[u.target_name])
-    wrong = "top" if u.target_name != "top" else "bottom"  # nothing open above it to reach past
-    u.cabinet.set_qpos({wrong: 0.13})  # open another drawer, then close it instead of the named one
-    u.start_qpos[wrong] = 0.13
-    res = ex.execute(u.drawer_action(wrong, 0.0))
-    assert res.ok, res.reason
-    assert u.drawer_qpos()[wrong] < 0.02
-    assert not u.success() and u.reward() == 0.0
 
 
 # ---- door --------------------------------------------------------------------------------------------------
@@ -408,10 +323,7 @@ def test_door_variants_are_other_articulations(task_runs):
     sizes = {}
     for name, word in (("open-door", "door"), ("open-door-microwave", "microwave"), ("open-door-fridge", "fridge")):
         env, ex = task_runs(name)
-        sides = set()
-        for seed in range(6):
-            env.reset(seed=seed)
-            sides.add(env.unwrapped.episode_info()["hinge_side"])
+        sides = {u.episode_info()["hinge_side"] for u in episodes(env, 6)}
         u = env.unwrapped
         assert u.instruction() == f"open the {word}" and u.door_angle() == pytest.approx(0.0, abs=1e-4)
         s = u.cupboard.spec

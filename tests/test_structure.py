@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "cliport6d"
 LAYERS = {
     "geometry": 0, "colors": 0, "cpu": 0, "io": 0, "paths": 0, "cluster": 0, "tracking": 0, "journal": 0, "runlock": 0, "overrides": 0, "optim": 0, "viz": 0, "curves": 0, "report": 0, "browser": 0, "browser3d": 0,
     "perception": 1, "actions": 1,
-    "sim": 2, "ply": 2, "scene3d": 2, "task": 3, "rollout": 4, "envs": 4, "data": 5, "models": 6, "policy": 6, "train": 7, "eval": 8,
+    "sim": 2, "ply": 2, "scene3d": 2, "task": 3, "named_objects": 3, "rollout": 4, "envs": 4, "data": 5, "models": 6, "policy": 6, "train": 7, "eval": 8,
     "diagnose": 8, "cli": 9,
 }
 

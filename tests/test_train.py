@@ -58,8 +58,8 @@ def test_resume_equals_uninterrupted(data_dir, tmp_path):
 
 @pytest.mark.slow
 def test_train_minutes_is_the_runs_budget_across_resumes(data_dir, tmp_path, capsys):
-    """time_limit_min counts one process's minutes; train_minutes the whole run's, so a resumed
-    run whose budget the first process spent trains no further (and a fresh run stops once it is
+    """train_minutes counts the whole run's minutes across processes, so a resumed run whose
+    budget the first process spent trains no further (and a fresh run stops once it is
     spent, with a checkpoint)."""
     run = tmp_path / "run"
     c = cfg(data_dir, run, 4)

@@ -1,7 +1,8 @@
 """wipe-table: the instruction names the scored area, dirt comes off where the sponge slides (read
-back from the simulator), wiping the wrong area or across the strip fails.
+back from the simulator), wiping across the strip fails.
 
-(tests/test_tasks.py already runs one oracle episode per registered task, these included.)
+(tests/test_tasks.py already runs one oracle episode per registered task, these included, and a
+wipe of the wrong area.)
 """
 
 import numpy as np
@@ -10,17 +11,12 @@ import sapien
 
 from cliport6d.colors import rgba
 from cliport6d.sim import dirt as D
-from cliport6d.sim.objects import yaw_quat
-
-
-def patch_color(actor) -> list[float]:
-    rb = actor._objs[0].find_component_by_type(sapien.render.RenderBodyComponent)
-    return list(rb.render_shapes[0].parts[0].material.base_color)
+from conftest import base_color, episodes, teleport
 
 
 def put_sponge(u, xy, yaw: float, z: float = float(D.SPONGE_HALF[2])) -> None:
     """Teleport the sponge (at rest) with its centre at ``xy``, ``z``."""
-    u.sponge.set_pose(sapien.Pose(p=[float(xy[0]), float(xy[1]), z], q=yaw_quat(yaw)))
+    teleport(u.sponge, [xy[0], xy[1], z], yaw)
     body = u.sponge._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
     body.set_linear_velocity([0.0, 0.0, 0.0])
     body.set_angular_velocity([0.0, 0.0, 0.0])
@@ -34,14 +30,12 @@ def area_frame(u, area: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def test_colour_instruction_names_the_scored_area(task_runs):
     env, _ = task_runs("wipe-table-color")
-    for seed in range(4):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 4):
         colour = u.episode_info()["target_color"]
         assert u.instruction() == f"wipe the {colour} area"
         assert 2 <= len(u.areas) <= 3
-        assert patch_color(u.areas[u.target_area]) == pytest.approx(rgba(colour), abs=1e-6)
-        others = [patch_color(a) for i, a in enumerate(u.areas) if i != u.target_area]
+        assert base_color(u.areas[u.target_area]) == pytest.approx(rgba(colour), abs=1e-6)
+        others = [base_color(a) for i, a in enumerate(u.areas) if i != u.target_area]
         assert all(np.abs(np.array(o) - rgba(colour)).max() > 1e-3 for o in others)
         # Every area is dirty, with its markers on it.
         for i, ms in enumerate(u.markers):
@@ -53,31 +47,25 @@ def test_colour_instruction_names_the_scored_area(task_runs):
 def test_size_shape_relative_name_the_scored_area(task_runs):
     env, _ = task_runs("wipe-table-size")
     asked = set()
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         which = u.episode_info()["target_size"]
         asked.add(which)
         assert u.instruction() == f"wipe the {which} area"
         n_target, n_other = (len(m) for m in u.markers)
         assert (n_target > n_other) == (which == "larger")
-        assert patch_color(u.areas[0]) == pytest.approx(patch_color(u.areas[1]), abs=1e-6)  # size is the only cue
+        assert base_color(u.areas[0]) == pytest.approx(base_color(u.areas[1]), abs=1e-6)  # size is the only cue
     assert asked == {"larger", "smaller"}
 
     env, _ = task_runs("wipe-table-shape")
-    for seed in range(4):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 4):
         words = u.episode_info()["area_words"]
         assert u.instruction() == f"wipe the {words[0]} area" and len(set(words)) == 3
 
     env, _ = task_runs("wipe-table-relative")
-    for seed in range(6):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 6):
         info = u.episode_info()
         assert u.instruction() == f"wipe the area to the {info['side']} of the {info['reference_color']} area"
-        assert patch_color(u.areas[1]) == pytest.approx(rgba(info["reference_color"]), abs=1e-6)
+        assert base_color(u.areas[1]) == pytest.approx(rgba(info["reference_color"]), abs=1e-6)
         ys = sorted(xy[1] for xy, _ in u.area_poses)
         ref_y, target_y = u.area_poses[1][0][1], u.area_poses[0][0][1]
         assert ref_y == ys[1]  # the reference is the middle one
@@ -87,9 +75,7 @@ def test_size_shape_relative_name_the_scored_area(task_runs):
 def test_direction_instruction_names_the_strips_long_axis(task_runs):
     env, _ = task_runs("wipe-table-direction")
     phrases = set()
-    for seed in range(8):
-        env.reset(seed=seed)
-        u = env.unwrapped
+    for u in episodes(env, 8):
         info = u.episode_info()
         phrases.add(info["direction_phrase"])
         assert u.instruction() == f"wipe the {info['target_color']} area {info['direction_phrase']}"
@@ -136,18 +122,6 @@ def test_markers_come_off_where_the_sponge_slides_read_from_the_simulator(task_r
         put_sponge(u, xy, yaw, z=float(D.SPONGE_HALF[2]) + 0.01)
         u.observe_progress()
     assert (~D.on_table(markers) == expected).all()
-
-
-def test_wiping_the_wrong_area_fails(task_runs):
-    env, ex = task_runs("wipe-table-color")
-    env.reset(seed=1)
-    u = env.unwrapped
-    other = next(i for i in range(len(u.areas)) if i != u.target_area)
-    res = ex.execute(u.wipe_action(*u.stroke(other)))
-    assert res.ok, res.reason
-    assert u.fraction_wiped(other) >= 0.5  # the stroke did clean an area ...
-    assert u.fraction_wiped(u.target_area) == 0.0  # ... the wrong one
-    assert not u.success() and u.reward() == pytest.approx(0.2)  # only the grasp's credit
 
 
 def test_direction_a_stroke_across_the_strip_fails_along_it_succeeds(task_runs):

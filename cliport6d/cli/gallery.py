@@ -23,9 +23,10 @@ from cliport6d.sim.cameras import CONFIG_DIR
 @hydra.main(config_path=str(CONFIG_DIR), config_name="gallery", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     from cliport6d import viz
+    from cliport6d.envs import make_env
     from cliport6d.geometry import HeightmapSpec
     from cliport6d.perception import fuse_views
-    from cliport6d.task import episode_seed, expand_tasks, make_task
+    from cliport6d.task import episode_seed, expand_tasks
 
     spec = HeightmapSpec.from_config(cfg.mode.heightmap)
     camera = OmegaConf.to_container(cfg.camera, resolve=True)
@@ -33,7 +34,7 @@ def main(cfg: DictConfig) -> None:
     names = expand_tasks(task, cfg.task_dirs)
     images, captions = [], []
     for name in tqdm(names, desc="gallery", unit="task"):
-        env = make_task(name, split=str(cfg.split), task_dirs=cfg.task_dirs, camera=camera)
+        env = make_env(name, split=str(cfg.split), task_dirs=cfg.task_dirs, camera=camera)
         env.reset(seed=episode_seed(str(cfg.split), int(cfg.seed)))
         u = env.unwrapped
         td = fuse_views(u.capture().views.values(), spec, u.robot_segmentation_ids())

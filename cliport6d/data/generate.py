@@ -15,7 +15,7 @@ from typing import Any, Iterator, Mapping
 
 from tqdm import tqdm
 
-from cliport6d.cluster import check_backend, connect, disconnect, run_ordered
+from cliport6d.cluster import Ordered, Session, check_backend
 from cliport6d.data.episodes import EpisodeFileError, check_episode, episode_path, write_episode
 from cliport6d.data.labels import LabelSpec, encode
 from cliport6d.io import write_json_atomic
@@ -51,10 +51,10 @@ def _setup(job: DemoJob) -> None:
     import torch
 
     from cliport6d.sim.robot import Executor
-    from cliport6d.task import make_task
+    from cliport6d.envs import make_env
 
     torch.set_num_threads(1)
-    env = make_task(job.task, split=job.split, camera=job.camera, task_dirs=job.task_dirs)
+    env = make_env(job.task, split=job.split, camera=job.camera, task_dirs=job.task_dirs)
     env.reset(seed=0)
     _WORKER.update(job=job, env=env, executor=Executor(env), spec=LabelSpec.from_config(job.mode))
 
@@ -100,8 +100,10 @@ def _run(index: int) -> tuple[int, int, str | None]:
 
 
 def _ray_episode(job: DemoJob, index: int) -> tuple[int, int, str | None, dict | None]:
-    """One Ray task: :func:`_episode` in this worker's simulator, built on its first task."""
+    """One Ray task: :func:`_episode` in this worker's simulator, built on its first task of ``job``."""
     if _WORKER.get("job") != job:
+        if "env" in _WORKER:
+            _WORKER["env"].close()
         _setup(job)
     return _episode(index)
 
@@ -135,6 +137,7 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
     the cluster at ``ray_address`` (None: a local Ray instance with ``ray_cpus`` CPUs) whose
     episodes this process writes (:mod:`cliport6d.cluster`). Every backend writes the same
     episodes."""
+    check_backend(backend)
     spec = LabelSpec.from_config(job.mode)
     out_dir = Path(job.data_dir) / f"{job.task}-{job.split}"
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -156,18 +159,17 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
             failed[str(seed)] = why
             write_json_atomic(failed_file, dict(sorted(failed.items())))
 
-    if need > 0 and check_backend(backend) == "ray":
-        started = connect(ray_address, ray_cpus)
-        try:
+    if need > 0 and todo and backend == "ray":
+        with Session(ray_address, ray_cpus) as session:
+            session.connect()
             # in seed order, so that the episodes kept are those one process keeps
-            for index, seed, why, episode in run_ordered(_ray_episode, ((job, i) for i in todo)):
-                if episode is not None:
-                    _write(job, episode)
-                record(index, seed, why)
-                if report.written >= need:
-                    break
-        finally:
-            disconnect(started)
+            with Ordered(_ray_episode, ((job, i) for i in todo)) as results:
+                for index, seed, why, episode in results:
+                    if episode is not None:
+                        _write(job, episode)
+                    record(index, seed, why)
+                    if report.written >= need:
+                        break
     elif need > 0:
         if workers <= 1:
             _setup(job)

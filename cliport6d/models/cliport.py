@@ -36,7 +36,7 @@ from cliport6d.models.config import Settings
 from cliport6d.models.decoder import KeypointDecoder, Scene, Step
 from cliport6d.models.encoders import OpenClipCache, SentenceEncoder, build_language, build_visual
 from cliport6d.models.errors import InputShapeError
-from cliport6d.models.fusion import LanguageRoles
+from cliport6d.models.combine import LanguageRoles
 from cliport6d.models.heads import PoseHeads
 from cliport6d.models.losses import keypoint_losses
 from cliport6d.models.streams import SEMANTIC, ClipFeatures, StreamNet

@@ -24,7 +24,7 @@ from cliport6d.geometry import HeightmapSpec, SpecError
 from cliport6d.models.blocks import NORMS
 from cliport6d.models.encoders import LANGUAGE_ENCODERS, VISUAL_BACKBONES
 from cliport6d.models.errors import ModelConfigError
-from cliport6d.models.fusion import LANGUAGE_FUSIONS, MAP_FUSIONS
+from cliport6d.models.combine import LANGUAGE_FUSIONS, MAP_FUSIONS
 from cliport6d.models.heads import Z_FROM
 from cliport6d.models.streams import SEMANTIC, SPATIAL, STREAMS
 from cliport6d.models.transport import CORRELATIONS, QUERY_ROTATIONS

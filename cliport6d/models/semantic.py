@@ -4,7 +4,7 @@ Mirrors CLIPort's ``CLIPLingUNetLat``: a 3x3 conv on the /32 pre-pool map, three
 meet the CLIP tower's /16, /8, /4 skips (``skip``) with the sentence embedding fused before each
 (``language``), then three bottleneck stages up to full resolution; after every one of the six
 stages the spatial stream's lateral of the same resolution is fused in (``lateral``). As in
-:mod:`cliport6d.models.resnet`, the last stage stays at 1x where CLIPort goes to 2x and back.
+:mod:`cliport6d.models.spatial`, the last stage stays at 1x where CLIPort goes to 2x and back.
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ import torch
 import torch.nn as nn
 
 from cliport6d.models.blocks import Conv2d, DoubleConv, init_weights, resize_to, stage
-from cliport6d.models.fusion import LanguageFusion
-from cliport6d.models.resnet import level_sizes
+from cliport6d.models.combine import LanguageFusion
+from cliport6d.models.spatial import level_sizes
 
 N_STAGES = 6  # three up-blocks over CLIP's skips + three decoder stages; one lateral after each
 
 
-class LateralFusion(nn.Module):
+class LateralConnection(nn.Module):
     """CLIPort's ``FusionConvLat``: concat a lateral, ReLU, 1x1 conv back to ``channels``."""
 
     def __init__(self, channels: int, lateral_channels: int) -> None:
@@ -61,7 +61,7 @@ class SemanticStream(nn.Module):
             nn.ModuleList(LanguageFusion(lang_fusion, w[i], lang_dim) for i in range(3)) if lang_dim is not None else None
         )
         self.laterals = (
-            nn.ModuleList(LateralFusion(w[i + 1], lateral_channels[i]) for i in range(N_STAGES))
+            nn.ModuleList(LateralConnection(w[i + 1], lateral_channels[i]) for i in range(N_STAGES))
             if lateral_channels is not None else None
         )
         self.out = Conv2d(w[-1], out_dim, 1)

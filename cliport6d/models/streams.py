@@ -5,7 +5,7 @@ Images travel as one raw ``rgbd (N, 4, H, W)`` tensor: RGB in [0, 1] and height 
 stream sees CLIP features of the RGB (computed once outside, so the attention and key networks
 share one pass of the frozen tower) and the sentence embedding. Without a semantic stream, a
 sentence embedding (``lang_dim``) enters the spatial stream's decoder instead, and with
-``fusion.language_input`` also its input (:class:`~cliport6d.models.fusion.LanguageMatch` maps).
+``fusion.language_input`` also its input (:class:`~cliport6d.models.combine.LanguageMatch` maps).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import torch
 import torch.nn as nn
 
 from cliport6d.models.encoders import ClipNormalize
-from cliport6d.models.fusion import MapFusion
-from cliport6d.models.resnet import SpatialStream
+from cliport6d.models.combine import MapFusion
+from cliport6d.models.spatial import SpatialStream
 from cliport6d.models.semantic import SemanticStream
 
 SPATIAL, SEMANTIC = "spatial", "semantic"

@@ -1,4 +1,4 @@
 """Point-cloud fusion and top-down projection."""
-from cliport6d.perception.fusion import PointCloud, TopDown, backproject, fuse, fuse_reference, fuse_views, merge_views
+from cliport6d.perception.topdown import PointCloud, TopDown, backproject, fuse, fuse_reference, fuse_views, merge_views
 
 __all__ = ["PointCloud", "TopDown", "backproject", "fuse", "fuse_reference", "fuse_views", "merge_views"]

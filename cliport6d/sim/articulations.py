@@ -21,12 +21,10 @@ import numpy as np
 import sapien
 
 from cliport6d.geometry import Pose
+from cliport6d.sim.objects import material
 
 DRAWER_NAMES = ("bottom", "middle", "top")
-
-
-def _mat(color: Sequence[float]) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.7, metallic=0.0)
+ROUGHNESS = 0.7  # render roughness of the furniture's bodies, fronts and handles
 
 
 def _box(b, center, half, mat, phys=None):
@@ -41,7 +39,7 @@ def _carcass(scene, name: str, pose: Pose, spec, body_color: Sequence[float]):
     ``(builder, root, body material, physical material)``."""
     builder = scene.create_articulation_builder()
     builder.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
-    body_mat = _mat(body_color)
+    body_mat = material(body_color, roughness=ROUGHNESS)
     phys = sapien.physx.PhysxMaterial(static_friction=0.3, dynamic_friction=0.3, restitution=0.0)
     root = builder.create_link_builder()
     root.set_name(f"{name}_body")
@@ -166,7 +164,7 @@ def build_cabinet(scene, name: str, pose: Pose, spec: CabinetSpec = CabinetSpec(
         lb.set_joint_name(f"{name}_slide_{dn}")
         z0 = s.slot_bottom(k) + t / 4 + s.gap
         hh = (s.drawer_height - t / 2 - 2 * s.gap) / 2    # drawer half height
-        fmat = _mat(fronts[k])
+        fmat = material(fronts[k], roughness=ROUGHNESS)
         # Link frame: at the slot's front centre, bottom of the drawer; x out of the front.
         _box(lb, [-t / 2, 0, hh], [t / 2, inner_w, hh], fmat, phys)                        # front
         _box(lb, [-dd / 2, 0, 0.004], [dd / 2, inner_w, 0.004], body_mat, phys)              # floor
@@ -174,7 +172,7 @@ def build_cabinet(scene, name: str, pose: Pose, spec: CabinetSpec = CabinetSpec(
             _box(lb, [-dd / 2, sy * (inner_w - 0.004), hh * 0.7], [dd / 2, 0.004, hh * 0.7], body_mat, phys)
         _box(lb, [-dd + 0.004, 0, hh * 0.7], [0.004, inner_w, hh * 0.7], body_mat, phys)     # back
         # Handle: a vertical bar on two horizontal posts.
-        hmat = _mat(handle_color)
+        hmat = material(handle_color, roughness=ROUGHNESS)
         hz = s.drawer_height / 2 - (z0 - s.slot_bottom(k))    # bar centre height in the link frame
         hx = s.handle_standoff
         _box(lb, [hx, 0, hz], [s.handle_half, s.handle_half, s.handle_length / 2], hmat, phys)
@@ -271,12 +269,12 @@ def build_cupboard(scene, name: str, pose: Pose, spec: CupboardSpec = CupboardSp
     door = builder.create_link_builder(root)
     door.set_name(f"{name}_door")
     door.set_joint_name(f"{name}_hinge")
-    dmat = _mat(door_color or body_color)
+    dmat = material(door_color or body_color, roughness=ROUGHNESS)
     door_w = w - 2 * t - 2 * s.gap
     dh = s.door_height - 2 * s.gap
     # Link frame: on the hinge axis at the door's mid height, axes as the cupboard's at angle 0.
     _box(door, [-t / 2, -hs * (s.gap + door_w / 2), 0.0], [t / 2, door_w / 2, dh / 2], dmat, phys)
-    hmat = _mat(handle_color)
+    hmat = material(handle_color, roughness=ROUGHNESS)
     hy = -hs * (door_w - s.handle_inset)
     _box(door, [s.handle_standoff, hy, 0.0], [s.handle_half, s.handle_half, s.handle_length / 2], hmat, phys)
     for sz in (-1, 1):

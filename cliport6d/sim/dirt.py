@@ -26,7 +26,7 @@ import sapien
 import trimesh
 
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.objects import actor_pose
+from cliport6d.sim.objects import actor_pose, material
 
 # Sponge: a 9 x 5 x 3 cm box (grasped across its 5 cm width); its frame is the box centre.
 SPONGE_HALF = np.array([0.045, 0.025, 0.015])
@@ -46,10 +46,7 @@ MAX_SLIDE = 0.05        # metres: a longer jump between observations is a telepo
 SWEEP_STEP = 0.005      # metres between the interpolated footprints of one observed move
 
 _UPRIGHT = [0.7071068, 0.0, 0.7071068, 0.0]  # SAPIEN cylinders run along x; turn them to z
-
-
-def _material(color: Sequence[float]) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.9, metallic=0.0)
+ROUGHNESS = 0.9  # render roughness of the sponge, the patches and the dirt (all matte)
 
 
 def build_sponge(scene, name: str, pose: Pose):
@@ -62,9 +59,9 @@ def build_sponge(scene, name: str, pose: Pose):
     hx, hy, hz = SPONGE_HALF
     foam = hz - SCRUB_THICKNESS / 2
     b.add_box_visual(sapien.Pose(p=[0, 0, SCRUB_THICKNESS / 2]), half_size=[hx, hy, foam],
-                     material=_material(SPONGE_COLOR))
+                     material=material(SPONGE_COLOR, roughness=ROUGHNESS))
     b.add_box_visual(sapien.Pose(p=[0, 0, SCRUB_THICKNESS / 2 - hz]), half_size=[hx, hy, SCRUB_THICKNESS / 2],
-                     material=_material(SCRUB_COLOR))
+                     material=material(SCRUB_COLOR, roughness=ROUGHNESS))
     b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
     return b.build(name=name)
 
@@ -77,7 +74,7 @@ def build_patch(scene, polygon: np.ndarray, color: Sequence[float], name: str, p
     with tempfile.TemporaryDirectory() as d:
         f = f"{d}/patch.obj"
         trimesh.convex.convex_hull(pts).export(f)
-        b.add_visual_from_file(f, material=_material(color))
+        b.add_visual_from_file(f, material=material(color, roughness=ROUGHNESS))
         b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
         return b.build_kinematic(name=name)
 
@@ -89,7 +86,7 @@ def build_markers(scene, xy: np.ndarray, prefix: str) -> list:
     for i, p in enumerate(np.asarray(xy, dtype=np.float64)):
         b = scene.create_actor_builder()
         b.add_cylinder_visual(sapien.Pose(q=_UPRIGHT), radius=MARKER_RADIUS, half_length=MARKER_THICKNESS / 2,
-                              material=_material(DIRT_COLOR))
+                              material=material(DIRT_COLOR, roughness=ROUGHNESS))
         b.initial_pose = sapien.Pose(p=[float(p[0]), float(p[1]), z])
         out.append(b.build_kinematic(name=f"{prefix}{i}"))
     return out

@@ -17,7 +17,7 @@ import sapien
 import trimesh
 
 from cliport6d.geometry import Pose
-from cliport6d.sim.objects import actor_pose, yaw_quat
+from cliport6d.sim.objects import actor_pose, material, yaw_quat
 from cliport6d.sim.particles import inside_cylinder
 
 PEN_LENGTH = 0.14
@@ -25,6 +25,7 @@ PEN_WIDTH = 0.014       # across the octagon's flats
 PEN_CAP = 0.03          # length of the darker cap at the +x end
 PEN_FRICTION = 1.2      # a rubbery barrel: held near one end, the pen must not pivot in the grip
 _OCTAGON = 8
+ROUGHNESS = 0.5  # render roughness of pens and holders
 
 
 @dataclass(frozen=True)
@@ -54,10 +55,6 @@ def _octagon_prism(x0: float, x1: float, width: float) -> trimesh.Trimesh:
     return trimesh.convex.convex_hull(pts)
 
 
-def _material(color: Sequence[float]) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.5, metallic=0.0)
-
-
 def build_pen(scene, body_color: Sequence[float], cap_color: Sequence[float], name: str, pose: Pose,
               density: float = 800.0):
     """A dynamic pen (see the module docstring); one convex collision, two visuals (barrel, cap)."""
@@ -70,7 +67,7 @@ def build_pen(scene, body_color: Sequence[float], cap_color: Sequence[float], na
         for i, (part, color) in enumerate(((body, body_color), (cap, cap_color))):
             f = f"{d}/visual{i}.obj"
             part.export(f)
-            b.add_visual_from_file(f, material=_material(color))
+            b.add_visual_from_file(f, material=material(color, roughness=ROUGHNESS))
         f = f"{d}/collision.obj"
         _octagon_prism(-half, half, PEN_WIDTH).export(f)
         b.add_convex_collision_from_file(f, density=density, material=phys)
@@ -91,7 +88,7 @@ def pen_axis(pen) -> np.ndarray:
 def build_holder(scene, spec: HolderSpec, color: Sequence[float], name: str, pose: Pose, segments: int = 20):
     """A static pen holder of ``spec`` (frame at the bottom centre)."""
     b = scene.create_actor_builder()
-    mat = _material(color)
+    mat = material(color, roughness=ROUGHNESS)
     upright = [0.7071068, 0, 0.7071068, 0]  # SAPIEN cylinders run along x; turn them to z
     floor = sapien.Pose(p=[0, 0, spec.floor / 2], q=upright)
     b.add_cylinder_collision(floor, radius=spec.outer_radius, half_length=spec.floor / 2)

@@ -1,4 +1,5 @@
-"""Objects built from primitives and trimesh meshes (nothing is downloaded), and where to put them."""
+"""Objects built from primitives and trimesh meshes (nothing is downloaded), the one render
+material they all use, the workspace they are put in, and reading an actor's pose."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import numpy as np
 import sapien
 
 from cliport6d.geometry import Pose
-from cliport6d.sim.scene import ROBOT_BASE_POSITION
 
 # Where tasks place objects: inside the planar heightmap and comfortably within the Panda's reach
 # for top-down grasps (base at x = -0.615): x in [-0.32, 0.08], y in [-0.3, 0.3], and within
@@ -22,8 +22,9 @@ def yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(yaw / 2)), 0.0, 0.0, float(np.sin(yaw / 2))]
 
 
-def _material(color: Sequence[float]) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.6, metallic=0.0)
+def material(color: Sequence[float], roughness: float = 0.6) -> sapien.render.RenderMaterial:
+    """A plain (non-metallic) render material of RGBA ``color`` in [0, 1]."""
+    return sapien.render.RenderMaterial(base_color=list(color), roughness=roughness, metallic=0.0)
 
 
 def build_block(scene, half_sizes: Sequence[float], color: Sequence[float], name: str, pose: Pose,
@@ -31,7 +32,7 @@ def build_block(scene, half_sizes: Sequence[float], color: Sequence[float], name
     """A box actor. ``color`` is RGBA in [0, 1]."""
     b = scene.create_actor_builder()
     b.add_box_collision(half_size=list(half_sizes), density=density)
-    b.add_box_visual(half_size=list(half_sizes), material=_material(color))
+    b.add_box_visual(half_size=list(half_sizes), material=material(color))
     b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
     return b.build_kinematic(name=name) if kinematic else b.build(name=name)
 
@@ -40,7 +41,7 @@ def build_bowl(scene, radius: float, height: float, color: Sequence[float], name
                wall: float = 0.006, segments: int = 16):
     """A static open bowl: a thin floor plus ``segments`` wall boxes on a circle of ``radius``."""
     b = scene.create_actor_builder()
-    mat = _material(color)
+    mat = material(color)
     floor = [radius, radius, 0.003]
     b.add_box_collision(sapien.Pose(p=[0, 0, 0.003]), half_size=floor)
     b.add_cylinder_visual(sapien.Pose(p=[0, 0, 0.003], q=[0.7071068, 0, 0.7071068, 0]), radius=radius, half_length=0.003, material=mat)
@@ -63,31 +64,13 @@ def build_mesh(scene, mesh, color: Sequence[float], name: str, pose: Pose, densi
     with tempfile.TemporaryDirectory() as d:
         vis = f"{d}/visual.obj"
         mesh.export(vis)
-        b.add_visual_from_file(vis, material=_material(color))
+        b.add_visual_from_file(vis, material=material(color))
         for i, part in enumerate(convex_parts or [mesh.convex_hull]):
             f = f"{d}/collision{i}.obj"
             part.export(f)
             b.add_convex_collision_from_file(f, density=density)
         b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
         return b.build_kinematic(name=name) if kinematic else b.build(name=name)
-
-
-def sample_positions(rng: np.random.RandomState, radii: Sequence[float], margin: float = 0.01,
-                     x_range: tuple[float, float] = WORKSPACE_X, y_range: tuple[float, float] = WORKSPACE_Y,
-                     max_reach: float = MAX_REACH, tries: int = 2000) -> np.ndarray:
-    """Non-overlapping (N, 2) xy for discs of ``radii`` inside the workspace, or ValueError if none fit."""
-    out: list[np.ndarray] = []
-    for r in radii:
-        for _ in range(tries):
-            xy = np.array([rng.uniform(x_range[0] + r, x_range[1] - r), rng.uniform(y_range[0] + r, y_range[1] - r)])
-            if np.hypot(xy[0] - ROBOT_BASE_POSITION[0], xy[1] - ROBOT_BASE_POSITION[1]) + r > max_reach:
-                continue
-            if all(np.linalg.norm(xy - o) >= r + ro + margin for o, ro in zip(out, radii)):
-                out.append(xy)
-                break
-        else:
-            raise ValueError(f"could not place {len(radii)} objects of radii {list(radii)} in the workspace")
-    return np.array(out)
 
 
 def actor_pose(actor) -> Pose:

@@ -19,6 +19,7 @@ import numpy as np
 import sapien
 
 from cliport6d.geometry import Pose
+from cliport6d.sim.objects import material, yaw_quat
 
 # Cup geometry shared by builder, oracle and tests (metres; cup frame: origin at the bottom centre, +z up).
 CUP_INNER_RADIUS = 0.024
@@ -27,14 +28,7 @@ CUP_HEIGHT = 0.11
 CUP_FLOOR = 0.006
 # Contact offset (metres) of the shapes that hold particles; see set_contact_offset.
 CONTAINER_CONTACT_OFFSET = 0.004
-
-
-def _material(color: Sequence[float]) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.4, metallic=0.0)
-
-
-def _yaw_q(a: float) -> list[float]:
-    return [float(np.cos(a / 2)), 0.0, 0.0, float(np.sin(a / 2))]
+ROUGHNESS = 0.4  # render roughness of cups and particles
 
 
 def build_cup(scene, color: Sequence[float], name: str, pose: Pose, inner_radius: float = CUP_INNER_RADIUS,
@@ -44,7 +38,7 @@ def build_cup(scene, color: Sequence[float], name: str, pose: Pose, inner_radius
     ``2 * (inner_radius + wall)``, which must fit the Panda's 8 cm finger opening). The surface is
     grippy (``friction``), as a rubber-coated cup, so a side grasp holds it while it is carried."""
     b = scene.create_actor_builder()
-    mat = _material(color)
+    mat = material(color, roughness=ROUGHNESS)
     phys = sapien.physx.PhysxMaterial(static_friction=friction, dynamic_friction=friction, restitution=0.0)
     r_mid = inner_radius + wall / 2
     # The floor is a polygon of boxes (a box floor's corners would stick out of the round wall).
@@ -55,7 +49,7 @@ def build_cup(scene, color: Sequence[float], name: str, pose: Pose, inner_radius
     seg_half = r_mid * np.tan(np.pi / segments) + wall / 2
     for k in range(segments):
         a = 2 * np.pi * k / segments
-        p = sapien.Pose(p=[r_mid * np.cos(a), r_mid * np.sin(a), height / 2], q=_yaw_q(a))
+        p = sapien.Pose(p=[r_mid * np.cos(a), r_mid * np.sin(a), height / 2], q=yaw_quat(a))
         b.add_box_collision(p, half_size=[wall / 2, seg_half, height / 2], density=density, material=phys)
         b.add_box_visual(p, half_size=[wall / 2, seg_half, height / 2], material=mat)
     b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
@@ -67,7 +61,7 @@ def build_cup(scene, color: Sequence[float], name: str, pose: Pose, inner_radius
 def build_particles(scene, n: int, radius: float, color: Sequence[float], prefix: str = "water",
                     density: float = 1000.0, contact_offset: float | None = None) -> list:
     """``n`` dynamic spheres named ``{prefix}{i}``, parked below the table until placed."""
-    mat = _material(color)
+    mat = material(color, roughness=ROUGHNESS)
     phys = sapien.physx.PhysxMaterial(static_friction=0.05, dynamic_friction=0.05, restitution=0.0)
     out = []
     for i in range(n):

@@ -1,6 +1,7 @@
 """Execute a :class:`~cliport6d.actions.KeypointSequence` on the Panda with mplib motion planning.
 
-The one executor for oracles and learned policies alike. For each keypoint: reach the point
+The one executor for oracles and learned policies alike (one module past 400 lines: planning,
+execution, the reachability checks and the planner's random streams all act on one mplib planner). For each keypoint: reach the point
 ``approach`` metres above it, descend, move the gripper to the keypoint's state, rise ``retreat``
 metres; after the last keypoint return to the home pose so the next capture sees an unoccluded
 table. No camera renders during motion.
@@ -32,6 +33,10 @@ choosing (above, in front of a handle).
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import glob
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,6 +78,39 @@ _SCREW_DRIFT = 0.6
 # A half turn about z (wxyz). On the right of a keypoint's rotation it turns the TCP about its own
 # axis: the top-down flip between the two maps z to -z and so commutes with it.
 _HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])
+
+
+
+_LIBC = ctypes.CDLL(None)  # the process's own C library
+_OMPL_LOG_NONE = 6  # ompl::msg::LOG_NONE
+
+
+@functools.lru_cache(maxsize=1)
+def _ompl() -> ctypes.CDLL:
+    """mplib's OMPL (bundled in mplib.libs/, already loaded by ``import mplib``)."""
+    import mplib
+
+    found = glob.glob(os.path.join(os.path.dirname(mplib.__file__), "..", "mplib.libs", "libompl-*.so*"))
+    if not found:
+        raise RuntimeError(f"mplib {mplib.__file__} ships no libompl in mplib.libs/; its RRT cannot be seeded")
+    lib = ctypes.CDLL(found[0])
+    lib._ZN4ompl3msg11getLogLevelEv.restype = ctypes.c_int
+    return lib
+
+
+def reseed_planner(seed: int) -> None:
+    """Seed the motion planner's random streams for the episode of ``seed``: the C library's
+    ``rand()``, which mplib's inverse-kinematics restarts draw from (pinocchio's random
+    configurations), and OMPL's seed sequence, from which every RRTConnect search takes its own
+    seed. Both otherwise carry over from the episodes this process ran before, so the same seed
+    gave another episode in another pool or Ray worker (13 of 100 put-blocks demos differed between
+    two ``workers=2`` runs)."""
+    _LIBC.srand(seed % 2**32)
+    ompl = _ompl()
+    level = ompl._ZN4ompl3msg11getLogLevelEv()
+    ompl._ZN4ompl3msg11setLogLevelENS0_8LogLevelE(_OMPL_LOG_NONE)  # its "already started" notice is expected
+    ompl._ZN4ompl3RNG7setSeedEm(ctypes.c_ulong(seed % 2**32 or 1))  # OMPL takes 0 as "choose one"
+    ompl._ZN4ompl3msg11setLogLevelENS0_8LogLevelE(level)
 
 
 @dataclass

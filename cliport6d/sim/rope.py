@@ -28,7 +28,7 @@ import numpy as np
 import sapien
 
 from cliport6d.geometry import quat_to_matrix
-from cliport6d.sim.objects import yaw_quat
+from cliport6d.sim.objects import material, yaw_quat
 
 # CLIPort's rope has 20 parts.
 ROPE_BEADS = 20
@@ -130,7 +130,7 @@ def build_rope(scene, name: str, start: Sequence[float], headings: Sequence[floa
         b = scene.create_actor_builder()
         b.add_capsule_collision(radius=radius, half_length=seg_half, material=phys, density=BEAD_DENSITY)
         b.add_capsule_visual(radius=radius, half_length=seg_half,
-                             material=sapien.render.RenderMaterial(base_color=list(colors[k]), roughness=0.8))
+                             material=material(colors[k], roughness=0.8))
         b.initial_pose = sapien.Pose(p=p.tolist(), q=yaw_quat(float(yaw)))
         bead = b.build(name=f"{name}_bead{k}")
         for body in bead._bodies:

@@ -1,7 +1,5 @@
 """Procedural shapes, rings, containers and boards (trimesh prisms and primitives, nothing
-downloaded), and the planar helpers the CLIPort-style tasks share: grasps of flat shapes, grasp
-yaws the wrist reaches with straight moves, finger clearance, colour pools, and free-space
-bookkeeping for laying objects out on the table so that each stays pickable.
+downloaded): shape specs, their top-down grasps, and the builders that make them actors.
 
 A *shape* (``ShapeSpec``) is a union of convex 2-D parts in its own frame (metres, centred near the
 origin) extruded to a height: the visual is the union of the part prisms and the collision is the
@@ -25,50 +23,9 @@ import numpy as np
 import sapien
 import trimesh
 
-from cliport6d.colors import goal_colors
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.objects import MAX_REACH, WORKSPACE_X, WORKSPACE_Y, build_mesh, yaw_quat
-from cliport6d.sim.scene import ROBOT_BASE_POSITION
-
-# ---- the Panda's fingers (ManiSkill panda_v2 collision boxes, in the TCP frame) ---------------------
-FINGER_PAD_HALF_WIDTH = 0.0088  # half-extent of a pad across the closing direction
-FINGER_TIP_BELOW_TCP = 0.0095  # the pads reach this far below the TCP
-FINGER_PAD_THICKNESS = 0.0152  # from a pad's inner face to its outer face at the tip
-GRIPPER_MAX_OPENING = 0.08
-MAX_GRASP_WIDTH = 0.055  # widest grasp a shape may need (leaves room under the 8 cm opening)
-MIN_GRASP_WIDTH = 0.012
-# TCP height below an object's top for a top-down grasp: the pads cover [top - 12.5 mm, top + 6 mm],
-# and the thicker upper part of the fingers (from 4.7 mm above the TCP, 7 mm behind the pads' faces)
-# stays above the object, so it cannot catch a concave shape's rim (a V's arms) behind a pad.
-GRASP_BELOW_TOP = 0.003
-
-# ---- colours --------------------------------------------------------------------------------------------
-# CLIPort's evaluation palette is the unseen colours plus these three seen ones; tasks that need more
-# distinct colours than the unseen set holds (six pyramid blocks, five kit pieces) draw from it.
-CLIPORT_EVAL_EXTRA = ("blue", "red", "green")
-
-
-def color_pool(variant: str, split: str, k: int) -> list[str]:
-    """The colours a task with ``k`` distinct colours draws from: the variant's goal colours, padded
-    with CLIPort's shared evaluation colours when there are fewer than ``k`` (unseen val / test)."""
-    pool = list(goal_colors(variant, split))
-    for c in CLIPORT_EVAL_EXTRA:
-        if len(pool) >= k:
-            break
-        if c not in pool:
-            pool.append(c)
-    if len(pool) < k:
-        raise ValueError(f"only {len(pool)} colours for {k} distinct objects ({variant}, {split})")
-    return pool
-
-
-def brown_shades(n: int) -> list[list[float]]:
-    """``n`` RGBA browns from lightest to darkest (the stands' "lighter / darker brown" sides)."""
-    light, dark = np.array([214, 178, 140]) / 255, np.array([94, 62, 40]) / 255
-    return [[*(light + (dark - light) * t).tolist(), 1.0] for t in np.linspace(0, 1, n)]
-
-
-BROWN_BOX = [156 / 255, 117 / 255, 95 / 255, 1.0]
+from cliport6d.sim.gripper import FINGER_PAD_HALF_WIDTH, GRIPPER_MAX_OPENING, MAX_GRASP_WIDTH, MIN_GRASP_WIDTH
+from cliport6d.sim.objects import build_mesh, material
 
 
 # ---- yaw helpers ------------------------------------------------------------------------------------------
@@ -80,6 +37,7 @@ def yaw_error(yaw: float, goal: float, symmetry: float) -> float:
 
 
 def rot2(yaw: float) -> np.ndarray:
+    """(2, 2) rotation by ``yaw`` in the plane."""
     c, s = np.cos(yaw), np.sin(yaw)
     return np.array([[c, -s], [s, c]])
 
@@ -316,10 +274,6 @@ def make_shape(name: str, height: float = 0.02, scale: float = SHAPE_SCALE) -> S
 
 
 # ---- builders ------------------------------------------------------------------------------------------------
-def _material(color: Sequence[float]) -> sapien.render.RenderMaterial:
-    return sapien.render.RenderMaterial(base_color=list(color), roughness=0.6, metallic=0.0)
-
-
 def build_shape(scene, spec: ShapeSpec, color: Sequence[float], name: str, pose: Pose, density: float = 500.0,
                 kinematic: bool = False):
     """A shape actor whose frame is the shape's frame at its bottom face (z = 0 on the table)."""
@@ -344,23 +298,13 @@ def build_ring(scene, r_out: float, r_in: float, height: float, color: Sequence[
 CONTAINER_WALL = 0.008  # packing boxes' wall thickness
 
 
-def place_container(scene, rng, layout: "Layout", inner_half: np.ndarray, wall_height: float, floor: float,
-                    wall: float = CONTAINER_WALL):
-    """A brown open box of inner half-sizes ``inner_half`` at a free spot of ``layout`` with a random
-    yaw (the spot is then taken); returns ``(actor, pose, yaw)``."""
-    xy, yaw = layout.place_rect(rng, inner_half + wall + 0.01, lambda r: r.uniform(-np.pi, np.pi), margin=0.0)
-    pose = Pose([xy[0], xy[1], 0.0], yaw_quat(yaw))
-    actor = build_container(scene, inner_half, wall_height, BROWN_BOX, "container", pose, wall=wall, floor=floor)
-    return actor, pose, float(yaw)
-
-
 def build_container(scene, inner_half: Sequence[float], wall_height: float, color: Sequence[float], name: str,
-                    pose: Pose, wall: float = 0.008, floor: float = 0.004):
+                    pose: Pose, wall: float = CONTAINER_WALL, floor: float = 0.004):
     """A static open box: a floor ``floor`` thick and four walls reaching ``wall_height`` above the
     table, around an inner area of half-sizes ``inner_half``; frame at the bottom centre."""
     hx, hy = inner_half
     b = scene.create_actor_builder()
-    mat = _material(color)
+    mat = material(color)
     boxes = [((0, 0, floor / 2), (hx + wall, hy + wall, floor / 2))]
     hz = wall_height / 2
     boxes += [((s * (hx + wall / 2), 0, hz), (wall / 2, hy + wall, hz)) for s in (-1, 1)]
@@ -380,218 +324,17 @@ def build_board(scene, boxes: Sequence[tuple[Sequence[float], Sequence[float], S
     b = scene.create_actor_builder()
     for p, h, c in boxes:
         b.add_box_collision(sapien.Pose(p=list(p)), half_size=list(h))
-        b.add_box_visual(sapien.Pose(p=list(p)), half_size=list(h), material=_material(c))
+        b.add_box_visual(sapien.Pose(p=list(p)), half_size=list(h), material=material(c))
     upright = [0.7071068, 0, 0.7071068, 0]  # SAPIEN cylinders run along x; turn them to z
     for p, r, hl, c in cylinders:
         if cylinder_collision:
             b.add_cylinder_collision(sapien.Pose(p=list(p), q=upright), radius=r, half_length=hl)
-        b.add_cylinder_visual(sapien.Pose(p=list(p), q=upright), radius=r, half_length=hl, material=_material(c))
+        b.add_cylinder_visual(sapien.Pose(p=list(p), q=upright), radius=r, half_length=hl, material=material(c))
     with tempfile.TemporaryDirectory() as d:
         for i, (mesh, c) in enumerate(footprints):
             f = f"{d}/footprint{i}.obj"
             mesh.export(f)
-            b.add_visual_from_file(f, material=_material(c))
+            b.add_visual_from_file(f, material=material(c))
         b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
         return b.build_kinematic(name=name)
 
-
-def rect_outline(c, yaw: float, half, spacing: float = 0.02) -> list[tuple[np.ndarray, float]]:
-    """Discs of radius ``spacing`` / 2 along the edges of a rectangle: a rectangle (a container's
-    walls) as obstacles for :func:`finger_clearance`."""
-    half = np.asarray(half, dtype=np.float64)
-    out = []
-    for sx, sy, ax in ((1, 0, 1), (-1, 0, 1), (0, 1, 0), (0, -1, 0)):
-        n = int(np.ceil(2 * half[ax] / spacing)) + 1
-        for t in np.linspace(-half[ax], half[ax], n):
-            p = np.array([sx * half[0], sy * half[1]], dtype=np.float64)
-            p[ax] = t
-            out.append((np.asarray(c, dtype=np.float64) + rot2(yaw) @ p, spacing / 2))
-    return out
-
-
-# ---- layout ---------------------------------------------------------------------------------------------------
-class Layout:
-    """Free-space bookkeeping for laying objects out on the table: discs and oriented rectangles,
-    kept inside the workspace constants of ``cliport6d.sim.objects`` and the Panda's reach."""
-
-    def __init__(self, x_range=WORKSPACE_X, y_range=WORKSPACE_Y, max_reach: float = MAX_REACH):
-        self.x_range, self.y_range, self.max_reach = x_range, y_range, max_reach
-        self.discs: list[tuple[np.ndarray, float]] = []
-        self.rects: list[tuple[np.ndarray, float, np.ndarray]] = []
-        self.grasps: list[tuple[np.ndarray, float]] = []  # (TCP xy, gripper yaw) of placed objects
-
-    def _in_workspace(self, pts: np.ndarray, r: float = 0.0) -> bool:
-        pts = np.atleast_2d(pts)
-        base = np.array(ROBOT_BASE_POSITION[:2])
-        return bool(np.all(pts[:, 0] - r >= self.x_range[0]) and np.all(pts[:, 0] + r <= self.x_range[1])
-                    and np.all(pts[:, 1] - r >= self.y_range[0]) and np.all(pts[:, 1] + r <= self.y_range[1])
-                    and np.all(np.linalg.norm(pts - base, axis=1) + r <= self.max_reach))
-
-    @staticmethod
-    def _corners(c, yaw, half):
-        return c + (rot2(yaw) @ (np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half).T).T
-
-    @staticmethod
-    def _disc_rect_gap(p, c, yaw, half) -> float:
-        q = rot2(-yaw) @ (p - c)
-        d = np.maximum(np.abs(q) - half, 0.0)
-        return float(np.linalg.norm(d)) if np.any(d > 0) else -float(np.min(half - np.abs(q)))
-
-    @classmethod
-    def _rects_overlap(cls, a, b, margin) -> bool:
-        ca, cb = cls._corners(*a), cls._corners(*b)
-        for yaw in (a[1], b[1]):
-            for ax in rot2(yaw).T:
-                pa, pb = ca @ ax, cb @ ax
-                if pa.max() + margin <= pb.min() or pb.max() + margin <= pa.min():
-                    return False
-        return True
-
-    def disc_fits(self, xy, r: float, margin: float) -> bool:
-        xy = np.asarray(xy, dtype=np.float64)
-        if not self._in_workspace(xy, r):
-            return False
-        if any(np.linalg.norm(xy - o) < r + ro + margin for o, ro in self.discs):
-            return False
-        return all(self._disc_rect_gap(xy, c, y, h) >= r + margin for c, y, h in self.rects)
-
-    def rect_fits(self, c, yaw: float, half, margin: float) -> bool:
-        c, half = np.asarray(c, dtype=np.float64), np.asarray(half, dtype=np.float64)
-        if not self._in_workspace(self._corners(c, yaw, half)):
-            return False
-        if any(self._disc_rect_gap(o, c, yaw, half) < ro + margin for o, ro in self.discs):
-            return False
-        return not any(self._rects_overlap((c, yaw, half), r, margin) for r in self.rects)
-
-    def place_disc(self, rng: np.random.RandomState, r: float, margin: float = 0.01, tries: int = 2000) -> np.ndarray:
-        """Sample a free centre for a disc of radius ``r`` (ValueError if none is found)."""
-        for _ in range(tries):
-            xy = np.array([rng.uniform(self.x_range[0] + r, self.x_range[1] - r),
-                           rng.uniform(self.y_range[0] + r, self.y_range[1] - r)])
-            if self.disc_fits(xy, r, margin):
-                self.discs.append((xy, r))
-                return xy
-        raise ValueError(f"no room for a disc of radius {r:.3f}")
-
-    def place_rect(self, rng: np.random.RandomState, half, yaw_sampler, margin: float = 0.01, tries: int = 2000):
-        """Sample a free (centre, yaw) for a rectangle of half-sizes ``half``; ``yaw_sampler(rng)``."""
-        half = np.asarray(half, dtype=np.float64)
-        r = float(np.linalg.norm(half))
-        for _ in range(tries):
-            yaw = float(yaw_sampler(rng))
-            c = np.array([rng.uniform(*self.x_range), rng.uniform(*self.y_range)])
-            if self.rect_fits(c, yaw, half, margin):
-                self.rects.append((c, yaw, half))
-                return c, yaw
-        raise ValueError(f"no room for a rectangle of half-sizes {half.tolist()} (radius {r:.3f})")
-
-    def copy(self) -> "Layout":
-        """A layout holding what this one holds, to try placements on without changing this one."""
-        out = Layout(self.x_range, self.y_range, self.max_reach)
-        out.discs, out.rects, out.grasps = list(self.discs), list(self.rects), list(self.grasps)
-        return out
-
-    def add_disc(self, xy, r: float) -> None:
-        self.discs.append((np.asarray(xy, dtype=np.float64), float(r)))
-
-    def place_object(self, rng: np.random.RandomState, r: float, grasp: Grasp | None = None, margin: float = 0.02,
-                     clear: float = 0.01, obstacles: Sequence[tuple[np.ndarray, float]] = (), tries: int = 4000):
-        """Sample ``(xy, yaw)`` for an object of footprint radius ``r`` that stays pickable.
-
-        Besides fitting (as :meth:`place_disc`), the open fingers of the object's ``grasp`` (if
-        given) must clear the objects already placed and the extra ``obstacles`` (e.g. where
-        other objects will be put later) by ``clear``, and the new object must not stand where the
-        fingers of an earlier object's grasp will descend.
-        """
-        for _ in range(tries):
-            xy = np.array([rng.uniform(self.x_range[0] + r, self.x_range[1] - r),
-                           rng.uniform(self.y_range[0] + r, self.y_range[1] - r)])
-            yaw = float(rng.uniform(-np.pi, np.pi))
-            if not self.disc_fits(xy, r, margin):
-                continue
-            if any(finger_clearance(g, gy, [(xy, r)]) < clear for g, gy in self.grasps):
-                continue
-            if grasp is not None:
-                g = xy + rot2(yaw) @ grasp.xy
-                if finger_clearance(g, yaw + grasp.yaw, list(self.discs) + list(obstacles)) < clear:
-                    continue
-                self.grasps.append((g, yaw + grasp.yaw))
-            self.discs.append((xy, r))
-            return xy, yaw
-        raise ValueError(f"no room for a pickable object of radius {r:.3f}")
-
-
-# ---- grasp clearance ------------------------------------------------------------------------------------------
-# Where the open fingers sweep when descending for a grasp, in the grasp frame (u: closing, v: across).
-_FINGER_U = (GRIPPER_MAX_OPENING / 2, GRIPPER_MAX_OPENING / 2 + 0.026)
-_FINGER_V = 0.011
-
-
-def closing_direction(yaw: float) -> np.ndarray:
-    """World xy direction the fingers close along for gripper yaw ``yaw`` (yaw 0 closes along +y)."""
-    return np.array([-np.sin(yaw), np.cos(yaw)])
-
-
-def finger_clearance(xy, yaw: float, obstacles: Sequence[tuple[np.ndarray, float]]) -> float:
-    """Smallest gap (metres) between the open fingers descending at ``xy`` with ``yaw`` and any
-    obstacle disc ``(centre, radius)``; +inf without obstacles."""
-    u = closing_direction(yaw)
-    v = np.array([-u[1], u[0]])
-    gap = np.inf
-    for p, r in obstacles:
-        d = np.asarray(p, dtype=np.float64)[:2] - np.asarray(xy, dtype=np.float64)[:2]
-        du = max(_FINGER_U[0] - abs(d @ u), abs(d @ u) - _FINGER_U[1], 0.0)
-        dv = max(abs(d @ v) - _FINGER_V, 0.0)
-        gap = min(gap, float(np.hypot(du, dv)) - r)
-    return gap
-
-
-# Keypoint yaws the wrist reaches with straight (screw) moves everywhere in the workspace, measured
-# from HOME_QPOS (keypoint yaw pi): joint 7's limits and the arm allow about [106, 340] degrees, and
-# a screw move takes the shorter way round. A yaw near 0 is the same grasp as one near pi but asks
-# for a half turn of the wrist, which the executor can only do with its joint-space fall-back.
-WRIST_YAW_RANGE = (np.deg2rad(110.0), np.deg2rad(335.0))
-HOME_YAW = np.pi
-
-
-def in_wrist_range(yaw: float) -> bool:
-    return bool(WRIST_YAW_RANGE[0] <= yaw <= WRIST_YAW_RANGE[1])
-
-
-def wrist_pairs(pairs: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
-    """Every ``(pick_yaw, place_yaw)`` pair written with the pick inside ``WRIST_YAW_RANGE``: the
-    gripper is symmetric under half turns, so a pair may be shifted by any multiple of pi; the place
-    follows its pick by the shorter turn (the one a screw move makes)."""
-    out = []
-    for p, q in pairs:
-        d = float(wrap_angle(q - p))
-        for m in range(-4, 5):
-            p2 = float(p + m * np.pi)
-            if in_wrist_range(p2):
-                out.append((p2, p2 + d))
-    return out
-
-
-def choose_grasp(xy, pairs: Sequence[tuple[float, float]], obstacles: Sequence[tuple[np.ndarray, float]] = (),
-                 want: float = 0.015, place_clearance=None) -> tuple[float, float]:
-    """Of candidate ``(pick_yaw, place_yaw)`` pairs (any yaw representation), one whose place stays
-    in the wrist's range, whose open fingers clear ``obstacles`` at the pick by ``want`` metres (or
-    by the most), and that turns the wrist least. ``place_clearance(pick_yaw, place_yaw)``, when
-    given, scores the fingers' clearance at the place too.
-
-    Keeping to straight (screw) moves matters: the executor's fall-back planner knows nothing of the
-    table, so its joint-space detours may sweep the held object through the scene.
-    """
-    cands = wrist_pairs(pairs)
-    if not cands:
-        raise ValueError("no grasp candidates")
-
-    def key(o):
-        pick, place = o
-        out_of_range = max(WRIST_YAW_RANGE[0] - place, place - WRIST_YAW_RANGE[1], 0.0)
-        clear = finger_clearance(xy, pick, obstacles)
-        if place_clearance is not None:
-            clear = min(clear, place_clearance(pick, place))
-        return (-out_of_range, min(clear, want),
-                -(abs(place - pick) + 0.3 * (abs(pick - HOME_YAW) + abs(place - HOME_YAW))))
-    return max(cands, key=key)

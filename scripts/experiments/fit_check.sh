@@ -8,7 +8,7 @@
 # (a 6-DoF task) in sixdof_cpu.
 # Arguments after the third go to train.py.
 #   ./scripts/experiments/fit_check.sh [OUT] [PLANAR_STEPS] [SIXDOF_STEPS] [train.py overrides ...]
-#   e.g. TASKS="open-drawer pour-water-color-seen-colors" ./scripts/experiments/fit_check.sh OUT 600 1000 time_limit_min=40
+#   e.g. TASKS="open-drawer pour-water-color-seen-colors" ./scripts/experiments/fit_check.sh OUT 600 1000 train_minutes=40
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 OUT="${1:-outputs/fit-check}"
 PLANAR_STEPS="${2:-600}"

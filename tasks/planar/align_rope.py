@@ -10,7 +10,8 @@ import sapien
 from cliport6d.actions import KeypointSequence, pick_place
 from cliport6d.colors import rgba
 from cliport6d.geometry import wrap_angle
-from cliport6d.sim.objects import MAX_REACH, WORKSPACE_X, WORKSPACE_Y, yaw_quat
+from cliport6d.sim.gripper import FINGER_HALF_WIDTH, GRIPPER_MAX_OPENING
+from cliport6d.sim.objects import MAX_REACH, WORKSPACE_X, WORKSPACE_Y, material, yaw_quat
 from cliport6d.sim.rope import BEAD_RADIUS, BEAD_SPACING, ROPE_BEADS, build_rope, chain_centres, random_headings
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
 from cliport6d.sim.shapes import rot2
@@ -37,10 +38,10 @@ RELEASE_ABOVE = 0.006
 # table, where a 10 cm lift would hang 10 cm of it off the grasped bead and pull its ends in.
 LIFT = 0.02
 # Where the open fingers come down, in the grasp frame (metres): up to FINGER_REACH from the TCP
-# across the bead (half the Panda's 8 cm opening plus a pad), within PAD_HALF_WIDTH along it. A bead
-# of another part of the rope there blocks a finger (the grasp closes on nothing) or is pinched too.
-FINGER_REACH = 0.05
-PAD_HALF_WIDTH = 0.011
+# across the bead (half the Panda's 8 cm opening plus 1 cm of pad), within FINGER_HALF_WIDTH along
+# it. A bead of another part of the rope there blocks a finger (the grasp closes on nothing) or is
+# pinched too.
+FINGER_REACH = GRIPPER_MAX_OPENING / 2 + 0.01
 # Beads this close along the rope to the grasped one lie under the pads by construction.
 GRASP_NEIGHBOURS = 2
 # Room (metres) kept between the rope and the workspace edge when it is laid out.
@@ -124,7 +125,7 @@ class AlignRope(Task):
         half = [float(np.linalg.norm(d)) / 2 + MARKER_WIDTH / 2, MARKER_WIDTH / 2, MARKER_HEIGHT / 2]
         mid = (a + b) / 2
         builder = self.scene.create_actor_builder()
-        builder.add_box_visual(half_size=half, material=sapien.render.RenderMaterial(base_color=rgba(SQUARE_COLOR), roughness=0.9))
+        builder.add_box_visual(half_size=half, material=material(rgba(SQUARE_COLOR), roughness=0.9))
         builder.initial_pose = sapien.Pose(p=[float(mid[0]), float(mid[1]), MARKER_HEIGHT / 2], q=yaw_quat(float(np.arctan2(d[1], d[0]))))
         return builder.build_kinematic(name=name)
 
@@ -217,7 +218,7 @@ class AlignRope(Task):
         them) for a grasp at bead ``k`` (xy (N, 2)) closing along ``yaw``'s world direction."""
         local = (xy - xy[k]) @ rot2(yaw)  # columns: along the bead, across it (the closing axis)
         others = np.abs(np.arange(len(xy)) - k) > GRASP_NEIGHBOURS
-        near = (np.abs(local[:, 0]) < PAD_HALF_WIDTH + BEAD_RADIUS) & (np.abs(local[:, 1]) < FINGER_REACH + BEAD_RADIUS)
+        near = (np.abs(local[:, 0]) < FINGER_HALF_WIDTH + BEAD_RADIUS) & (np.abs(local[:, 1]) < FINGER_REACH + BEAD_RADIUS)
         return not bool(np.any(near & others))
 
 

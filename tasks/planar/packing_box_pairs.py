@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
-from cliport6d.colors import rgba
+from cliport6d.colors import color_pool, rgba
 from cliport6d.geometry import Pose
+from cliport6d.sim.gripper import choose_grasp
+from cliport6d.sim.layout import Layout, place_container, rect_outline
 from cliport6d.sim.objects import actor_pose, build_block, yaw_quat
-from cliport6d.sim.shapes import CONTAINER_WALL, Grasp, Layout, choose_grasp, color_pool, place_container, rect_outline, rot2
+from cliport6d.sim.shapes import CONTAINER_WALL, Grasp, rot2
 from cliport6d.task import Task, register_task
 
 # Box sizes (x is the side the gripper closes across, at most 5 cm; heights keep the fingers above

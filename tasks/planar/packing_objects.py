@@ -6,12 +6,14 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
+from cliport6d.colors import BROWN_BOX
 from cliport6d.geometry import Pose
 from cliport6d.policy import PlanarPrimitive
+from cliport6d.sim.gripper import FINGER_TIP_BELOW_TCP, choose_grasp
 from cliport6d.sim.household import build_household, geometry, object_set
+from cliport6d.sim.layout import Layout, rect_outline
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import (BROWN_BOX, CONTAINER_WALL, FINGER_TIP_BELOW_TCP, Grasp, Layout, build_container,
-                                  choose_grasp, rect_outline, rot2)
+from cliport6d.sim.shapes import CONTAINER_WALL, Grasp, build_container, rot2
 from cliport6d.task import Task, register_task
 
 WALL_TOP = 0.03  # box walls 3 cm high: objects are dropped in from just above them

@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
-from cliport6d.colors import rgba
+from cliport6d.colors import color_pool, rgba
 from cliport6d.geometry import Pose
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, choose_grasp
+from cliport6d.sim.layout import Layout, place_container
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import (GRASP_BELOW_TOP, Layout, build_shape, choose_grasp, color_pool, make_shape,
-                                  place_container, rot2, shape_set)
+from cliport6d.sim.shapes import build_shape, make_shape, rot2, shape_set
 from cliport6d.task import Task, register_task
 
 N_OBJECTS = 5

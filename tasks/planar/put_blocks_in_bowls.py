@@ -7,7 +7,8 @@ import numpy as np
 from cliport6d.actions import KeypointSequence, pick_place
 from cliport6d.colors import COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.objects import actor_pose, build_block, build_bowl, sample_positions, yaw_quat
+from cliport6d.sim.layout import sample_positions
+from cliport6d.sim.objects import actor_pose, build_block, build_bowl, yaw_quat
 from cliport6d.task import Task, register_task
 
 BLOCK_HALF = 0.02

@@ -8,7 +8,9 @@ import sapien
 from cliport6d.actions import PUSH_HEIGHT, KeypointSequence, push
 from cliport6d.colors import goal_colors, rgba
 from cliport6d.geometry import Pose
-from cliport6d.sim.objects import actor_pose, build_block, sample_positions, yaw_quat
+from cliport6d.sim.gripper import FINGER_PAD_HALF_WIDTH
+from cliport6d.sim.layout import sample_positions
+from cliport6d.sim.objects import actor_pose, build_block, material, yaw_quat
 from cliport6d.task import Task, register_task
 
 ZONE_HALF = 0.075  # CLIPort's zones: 15 cm a side
@@ -22,8 +24,6 @@ BLOCK_HALF = 0.0075
 # from its rim), spacing above a block's diagonal so no two overlap at any yaw.
 PILE_SPACING = 0.024
 PILE_JITTER = 0.001
-# Half of the closed fingertips' extent along the push (the pads are 1.75 cm deep).
-FINGER_HALF_DEPTH = 0.00875
 # The oracle starts this far behind a block (clear of it as the fingers descend) ...
 PUSH_BEHIND = 0.01
 # ... and sweeps it this far past the zone's edge, no farther: a push drives the blocks ahead of it
@@ -54,7 +54,7 @@ def build_zone(scene, color: list[float], name: str, pose: Pose):
     """A flat square marker, ``ZONE_HALF`` a side-half, visual only (no collision), kinematic."""
     b = scene.create_actor_builder()
     b.add_box_visual(half_size=[ZONE_HALF, ZONE_HALF, ZONE_THICKNESS / 2],
-                     material=sapien.render.RenderMaterial(base_color=color, roughness=0.9, metallic=0.0))
+                     material=material(color, roughness=0.9))
     b.initial_pose = sapien.Pose(p=pose.position.tolist(), q=pose.quat.tolist())
     return b.build_kinematic(name=name)
 
@@ -144,8 +144,9 @@ class SeparatingPiles(Task):
         dist = np.linalg.norm(xy - centre, axis=1)
         k = int(np.argmax(np.where(out, dist, -1.0)))
         d = (centre - xy[k]) / dist[k]
-        # The fingers from behind the block until its centre lies INSIDE_DEPTH past the edge.
-        behind = BLOCK_HALF * np.sqrt(2) + FINGER_HALF_DEPTH
+        # The fingers from behind the block until its centre lies INSIDE_DEPTH past the edge; the
+        # closed fingers' closing axis lies across the push, so they reach a pad's half width ahead.
+        behind = BLOCK_HALF * np.sqrt(2) + FINGER_PAD_HALF_WIDTH
         travel = min(self._entry(xy[k], d) + INSIDE_DEPTH, dist[k])
         start = xy[k] - d * (behind + PUSH_BEHIND)
         end = xy[k] + d * (travel - behind)

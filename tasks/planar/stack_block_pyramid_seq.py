@@ -5,10 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
-from cliport6d.colors import rgba
+from cliport6d.colors import brown_shades, color_pool, rgba
 from cliport6d.geometry import Pose, wrap_angle
+from cliport6d.sim.gripper import choose_grasp
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose, build_block, yaw_quat
-from cliport6d.sim.shapes import Layout, brown_shades, build_board, choose_grasp, color_pool, yaw_error
+from cliport6d.sim.shapes import build_board, yaw_error
 from cliport6d.task import Task, register_task
 
 BLOCK_HALF = 0.02

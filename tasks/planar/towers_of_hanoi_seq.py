@@ -7,10 +7,12 @@ from collections import deque
 import numpy as np
 
 from cliport6d.actions import KeypointSequence, pick_place
-from cliport6d.colors import rgba
+from cliport6d.colors import brown_shades, color_pool, rgba
 from cliport6d.geometry import Pose
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, choose_grasp
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import GRASP_BELOW_TOP, Layout, brown_shades, build_board, build_ring, choose_grasp, color_pool
+from cliport6d.sim.shapes import build_board, build_ring
 from cliport6d.task import Task, register_task
 
 N_DISKS = 3

@@ -8,13 +8,14 @@ import sapien
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.colors import SEEN_COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose, euler_to_quat, wrap_angle
+from cliport6d.named_objects import relative_roles, spread_along_y
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, HOME_YAW, in_wrist_range
 from cliport6d.sim.holders import (PEN_LENGTH, PEN_WIDTH, HolderSpec, build_holder, build_pen, lying_pen_pose,
                                    pen_axis, pen_in_holder)
-from cliport6d.sim.named_objects import LiftCredit, relative_roles, spread_along_y
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
-from cliport6d.sim.shapes import GRASP_BELOW_TOP, HOME_YAW, Layout, in_wrist_range
-from cliport6d.task import Task, register_task
+from cliport6d.task import LiftCredit, Task, register_task
 
 HOLDER = HolderSpec(inner_radius=0.03, height=0.09)       # the colour and relative variants' holders
 SIZES = {"smaller": HolderSpec(inner_radius=0.027, height=0.085), "larger": HolderSpec(inner_radius=0.037, height=0.105)}

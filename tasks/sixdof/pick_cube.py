@@ -7,10 +7,11 @@ import numpy as np
 from cliport6d.actions import KeypointSequence
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.geometry import Pose
-from cliport6d.sim.named_objects import ByColour, ByRelative, ByShape, BySize, LiftCredit, top_down_move
+from cliport6d.named_objects import ByColour, ByRelative, ByShape, BySize, top_down_move
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import Layout, build_board, build_shape, rot2
-from cliport6d.task import Task, register_task
+from cliport6d.sim.shapes import build_board, build_shape, rot2
+from cliport6d.task import LiftCredit, Task, register_task
 
 AREA_HALF = 0.06            # the target areas: 12 cm squares ...
 AREA_THICKNESS = 0.002      # ... 2 mm thick boards on the table
@@ -19,7 +20,7 @@ IN_AREA = AREA_HALF - 0.01  # an object counts as in an area when its centre is 
 
 class PickCube(LiftCredit, Task):
     """The pick-cube goal (an area of a named colour); the variants below choose how the object is
-    named (``cliport6d.sim.named_objects``).
+    named (``cliport6d.named_objects``).
 
     **Scene:** the variant's loose objects and two 12 cm square areas (2 mm boards) of two seen
     colours the objects do not use. **Randomisations:** which area is named, the areas' positions

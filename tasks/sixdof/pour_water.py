@@ -8,7 +8,8 @@ from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSe
 from cliport6d.colors import COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose, euler_to_quat, quat_multiply
 from cliport6d.sim import particles as P
-from cliport6d.sim.objects import actor_pose, build_bowl, sample_positions
+from cliport6d.sim.layout import sample_positions
+from cliport6d.sim.objects import actor_pose, build_bowl
 from cliport6d.sim.scene import ROBOT_BASE_POSITION
 from cliport6d.task import Task, register_task
 

@@ -7,12 +7,14 @@ import numpy as np
 from cliport6d.actions import KeypointSequence
 from cliport6d.colors import SEEN_COLORS, rgba
 from cliport6d.geometry import Pose, wrap_angle
-from cliport6d.sim.named_objects import SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, LiftCredit, pick_place, relative_roles, spread_along_y
+from cliport6d.named_objects import (SHAPE_HEIGHT, SHAPE_WORDS as ALL_SHAPE_WORDS, grasp_lift_place, relative_roles,
+                                     spread_along_y)
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, choose_grasp, finger_clearance
+from cliport6d.sim.layout import Layout, rect_outline
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import (GRASP_BELOW_TOP, Layout, ShapeSpec, build_shape, choose_grasp, finger_clearance,
-                                  make_shape, rect_outline, rot2)
+from cliport6d.sim.shapes import ShapeSpec, build_shape, make_shape, rot2
 from cliport6d.sim.sorter import SorterGeometry, build_sorter, chamber_of
-from cliport6d.task import Task, register_task
+from cliport6d.task import LiftCredit, Task, register_task
 
 # The convex shapes (cliport6d.sim.shapes names) a sorter hole is cut for -> what the instruction
 # calls the object. No triangle: its top-down grasp closes on a vertex, and the prism slips or drops
@@ -156,8 +158,8 @@ class ShapeSorterShape(LiftCredit, Task):
                                            place_clearance=lambda p, q: finger_clearance(place_xy(p, q), q, others))
         grasp_z = pose.position[2] + spec.height - GRASP_BELOW_TOP
         release_z = SORTER.height - INSERT + spec.height - GRASP_BELOW_TOP
-        return pick_place(grasp_xy, grasp_z, pick_yaw, place_xy(pick_yaw, place_yaw), release_z, place_yaw,
-                          hover=INSERT + HOVER)
+        return grasp_lift_place(grasp_xy, grasp_z, pick_yaw, place_xy(pick_yaw, place_yaw), release_z, place_yaw,
+                                hover=INSERT + HOVER)
 
 
 @register_task("place-into-shape-sorter-color")

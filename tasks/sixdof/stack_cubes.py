@@ -7,10 +7,11 @@ import numpy as np
 from cliport6d.actions import KeypointSequence
 from cliport6d.colors import rgba
 from cliport6d.geometry import Pose
-from cliport6d.sim.named_objects import ByColour, ByRelative, ByShape, BySize, LiftCredit, top_down_move
+from cliport6d.named_objects import ByColour, ByRelative, ByShape, BySize, top_down_move
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import Layout, build_shape
-from cliport6d.task import Task, register_task
+from cliport6d.sim.shapes import build_shape
+from cliport6d.task import LiftCredit, Task, register_task
 
 ON_TOP_XY = 0.015   # metres: the moved object's centre this close (in the plane) to the lower one's counts as on it
 ON_TOP_Z = 0.008    # ... and its base this close to the lower object's top
@@ -19,7 +20,7 @@ UPRIGHT = 0.9       # cos of the largest tilt of either object that still counts
 
 class StackCubes(LiftCredit, Task):
     """The stack-cubes goal: the object to move rests on top of the goal object; the variants below
-    choose how both are named (``cliport6d.sim.named_objects``: index 0 moves, index 1 is the goal
+    choose how both are named (``cliport6d.named_objects``: index 0 moves, index 1 is the goal
     object, except in the relative variant where index 1 is the reference and also the goal).
 
     **Scene:** the variant's loose objects on the table. **Randomisations:** the variant's (which

@@ -7,11 +7,13 @@ import numpy as np
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.colors import SEEN_COLORS, goal_colors, rgba
 from cliport6d.geometry import Pose
+from cliport6d.named_objects import relative_roles, spread_along_y
 from cliport6d.sim import dirt as D
-from cliport6d.sim.named_objects import LiftCredit, relative_roles, spread_along_y
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, choose_grasp
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose, yaw_quat
-from cliport6d.sim.shapes import GRASP_BELOW_TOP, Layout, choose_grasp, rot2
-from cliport6d.task import Task, register_task
+from cliport6d.sim.shapes import rot2
+from cliport6d.task import LiftCredit, Task, register_task
 
 MARKER_PITCH = 0.025    # dirt markers on a square grid of this pitch ...
 MARKER_JITTER = 0.003   # ... each moved by up to this per axis ...

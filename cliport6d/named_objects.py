@@ -1,4 +1,5 @@
-"""Loose objects named the ways VLMbench's attribute variants name them, and moving them top-down.
+"""Loose objects named the ways VLMbench's attribute variants name them, and moving them top-down:
+the task side of the 6-DoF families (pick-cube, stack-cubes, shape-sorter, drop-pen, wipe-table).
 
 VLMbench varies each task family by how the instruction names an object: by colour (seen or unseen
 colours), by size, by shape, or by its position relative to another object. Each of those is a
@@ -8,7 +9,8 @@ family combines one with its goal (an area in pick-cube, another object in stack
 
 Objects are ordered: index 0 is the object to move, index 1 the second object the instruction
 names (the goal object, or the reference of a relative phrase), the rest are distractors.
-:func:`pick_place` is the top-down pick-and-place the oracles of these families emit.
+:func:`grasp_lift_place` is the top-down grasp, lift and place the oracles of these families emit
+(:func:`top_down_move` for an object that keeps its yaw).
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ import numpy as np
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.colors import SEEN_COLORS, goal_colors
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, choose_grasp
+from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose
-from cliport6d.sim.shapes import GRASP_BELOW_TOP, Layout, ShapeSpec, choose_grasp, make_shape, rot2
+from cliport6d.sim.shapes import ShapeSpec, make_shape, rot2
 
 CUBE = 0.04                 # metres: the colour and relative variants' cubes
 SIZES = {"smaller": 0.03, "larger": 0.05}
@@ -31,7 +35,6 @@ SHAPE_WORDS = {"square": "cube", "circle": "cylinder", "triangle": "triangular p
 ABOVE = 0.08                # the approach keypoint above a grasp
 CARRY_Z = 0.14              # TCP height while carrying: the held object clears every other object
 DROP = 0.006                # release this far above the resting height
-LIFTED = 0.03               # metres above its start that count as lifted (partial credit)
 
 
 def cube(side: float) -> ShapeSpec:
@@ -153,11 +156,11 @@ class ByRelative(ByColour):
         return super().phrase(i)
 
 
-def pick_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, place_xy: np.ndarray, release_z: float,
-               place_yaw: float, hover: float | None = None) -> KeypointSequence:
-    """A top-down pick and place of TCP positions and gripper yaws: above the grasp, grasp (close),
-    lift to ``CARRY_Z``, above the place, [down to ``hover`` above the release, still closed,]
-    release (open), rise: 6 keypoints, 7 with ``hover``."""
+def grasp_lift_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, place_xy: np.ndarray, release_z: float,
+                     place_yaw: float, hover: float | None = None) -> KeypointSequence:
+    """A top-down grasp, lift and place from (2,) TCP xy, TCP heights and gripper yaws: above the
+    grasp, grasp (close), lift to ``CARRY_Z``, above the place, [down to ``hover`` above the
+    release, still closed,] release (open), rise: 6 keypoints, 7 with ``hover``."""
     pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
     kp = Keypoint.from_euler
     stop = () if hover is None else (kp([*place_xy, release_z + hover], place, gripper=GRIPPER_CLOSED),)
@@ -175,9 +178,9 @@ def pick_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, place_xy: 
 def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
                   obstacles: Sequence[tuple[np.ndarray, float]] = ()) -> KeypointSequence:
     """Pick ``obj`` (an actor of shape ``spec``) top-down and put it down with its origin at
-    ``place_xy`` and its base ``rest_z`` above the table, keeping its yaw (``pick_place``; the
-    release is ``DROP`` above the rest height). ``obstacles``: (xy, radius) the open fingers should
-    clear at the pick."""
+    ``place_xy`` and its base ``rest_z`` above the table, keeping its yaw (:func:`grasp_lift_place`;
+    the release is ``DROP`` above the rest height). ``obstacles``: (xy, radius) the open fingers
+    should clear at the pick."""
     pose = actor_pose(obj)
     yaw = float(pose.euler[2])
     g = spec.grasp
@@ -185,26 +188,5 @@ def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
     pick_yaw, place_yaw = choose_grasp(grasp_xy, [(yaw + g.yaw, yaw + g.yaw)], obstacles)
     grasp_z = pose.position[2] + spec.height - GRASP_BELOW_TOP
     place_xy = np.asarray(place_xy, dtype=np.float64) + rot2(yaw) @ g.xy
-    return pick_place(grasp_xy, grasp_z, pick_yaw, place_xy, rest_z + DROP + spec.height - GRASP_BELOW_TOP, place_yaw)
-
-
-class LiftCredit:
-    """Partial credit for lifting: ``self._lifted`` latches, for the rest of the episode, once the
-    gripper holds ``lift_actor()`` (default: the object to move, ``self.objects[self.target]``)
-    ``lift_height`` above where it started (read from the simulator on every step)."""
-
-    lift_height = LIFTED
-
-    def lift_actor(self):
-        return self.objects[self.target]
-
-    def _initialize_objects(self, rng, options):
-        self._start_z = float(actor_pose(self.lift_actor()).position[2])
-        self._lifted = False
-
-    def observe_progress(self) -> None:
-        if getattr(self, "_lifted", True):
-            return
-        obj = self.lift_actor()
-        if actor_pose(obj).position[2] >= self._start_z + self.lift_height:
-            self._lifted = bool(self.agent.is_grasping(obj, min_force=0.2, max_angle=180)[0])
+    release_z = rest_z + DROP + spec.height - GRASP_BELOW_TOP
+    return grasp_lift_place(grasp_xy, grasp_z, pick_yaw, place_xy, release_z, place_yaw)

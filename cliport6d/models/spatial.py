@@ -17,7 +17,7 @@ import torch
 import torch.nn as nn
 
 from cliport6d.models.blocks import Bottleneck, Conv2d, init_weights, make_norm, resize_to, stage
-from cliport6d.models.fusion import LanguageFusion, LanguageMatch
+from cliport6d.models.combine import LanguageFusion, LanguageMatch
 
 
 def level_sizes(size: tuple[int, int], n_levels: int) -> list[tuple[int, int]]:
