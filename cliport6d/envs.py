@@ -17,10 +17,9 @@ def make_env(name: str, split: str = "train", task_dirs: Sequence[str | Path] = 
     from mani_skill.utils.registration import REGISTERED_ENVS
 
     import cliport6d.sim.boxes_scene  # noqa: F401  (registers the scene)
-    from cliport6d.task import load_task_files, task_names
+    from cliport6d.task import task_names
 
-    load_task_files(task_dirs)
-    if name in task_names(task_dirs):
+    if name in task_names(task_dirs):  # loads the built-in task files and those of task_dirs
         return gym.make(name, split=split, **kwargs)
     if name not in REGISTERED_ENVS:
         ours = sorted(k for k, v in REGISTERED_ENVS.items() if v.cls.__module__.startswith("cliport6d"))

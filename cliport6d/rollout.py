@@ -14,6 +14,7 @@ from cliport6d.sim.robot import ExecutionResult, Executor, reseed_planner
 # act(topdown, instruction, env) -> the next action, or None to stop the episode.
 ActFn = Callable[[TopDown, str, object], Optional[KeypointSequence]]
 
+
 @dataclass
 class StepRecord:
     """One decision: what was seen, said and done, and the reward after it."""

@@ -74,3 +74,6 @@ def test_an_export_never_overwrites_a_dataset_or_starts_on_no_episodes(demos, tm
         export(demos, SIXDOF_TASK, "train", out)
     assert (out / "mine.txt").read_text() == "keep"
     assert [p.name for p in tmp_path.iterdir()] == ["ds"]  # no staging folder left behind
+    export(demos, SIXDOF_TASK, "train", out, overwrite=True)
+    assert not (out / "mine.txt").exists() and LeRobotDataset(f"cliport6d/{SIXDOF_TASK}-train", root=out).meta.total_episodes == 3
+    assert [p.name for p in tmp_path.iterdir()] == ["ds"]

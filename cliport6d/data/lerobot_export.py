@@ -36,6 +36,7 @@ import numpy as np
 from tqdm import tqdm
 
 from cliport6d.data.episodes import Episode, EpisodeFileError, list_episodes, read_episode
+from cliport6d.data.labels import LabelSpec
 
 ACTION_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz", "gripper", "approach", "retreat")
 FPS = 1
@@ -122,18 +123,16 @@ def export(data_dir: str | Path, task: str, split: str, out: str | Path, repo_id
                                    features=features(height, width, k), robot_type="panda", use_videos=False)
         seeds = []
         for path in tqdm(paths, desc=f"export {task}-{split}", unit="episode"):
-            episode = first if path == paths[0] else read_episode(path)
+            # another mode's file is refused by read_episode; more keypoints than k by frames()
+            episode = first if path == paths[0] else read_episode(path, expect_spec=LabelSpec.from_config(spec))
             seeds.append(episode.seed)
-            if episode.label_spec["heightmap"] != spec["heightmap"] or int(episode.label_spec["max_keypoints"]) != k:
-                raise EpisodeFileError(f"{path}: made with another mode than {paths[0]} (its heightmap or max_keypoints "
-                                       "differ); export one mode's demos at a time")
             for frame in frames(episode, k):
                 ds.add_frame(frame)
             ds.save_episode()
         ds.finalize()
         _describe(root, task, split, spec, seeds, (height, width))
-        if out.exists():
-            shutil.rmtree(out)
+        if out.exists():  # overwrite: the old dataset is set aside, and deleted only once the new one is in place
+            os.replace(out, staging / "replaced")
         os.replace(root, out)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
@@ -148,8 +147,10 @@ def _describe(root: Path, task: str, split: str, spec: dict, seeds: list[int], m
         "task": task, "split": split, "label_spec": spec, "episode_seeds": seeds,
         "map_shape": list(map_shape), "max_keypoints": int(spec["max_keypoints"]), "action_fields": list(ACTION_FIELDS),
         "observation": "observation.height and observation.valid are the (H, W) maps of map_shape, flattened row-major",
-        "action": "action is (max_keypoints, len(action_fields)) flattened row-major, one row per keypoint in order; x y z: TCP position (world metres); qw qx qy qz: rotation relative "
-                  "to the top-down grasp; gripper: 1 closes, 0 opens at the keypoint; approach / retreat: metres "
-                  "above the pose to reach first / rise after. action.mask marks the rows that hold a keypoint; action.cells is (max_keypoints, 2) (row, col) cells, flattened.",
+        "action": "action is (max_keypoints, len(action_fields)) flattened row-major, one row per keypoint in order; "
+                  "x y z: TCP position (world metres); qw qx qy qz: rotation relative to the top-down grasp; gripper: "
+                  "1 closes, 0 opens at the keypoint; approach / retreat: metres above the pose to reach first / rise "
+                  "after. action.mask marks the rows that hold a keypoint; action.cells is (max_keypoints, 2) (row, "
+                  "col) cells, flattened.",
     }
     info_path.write_text(json.dumps(info, indent=4))

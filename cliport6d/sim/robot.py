@@ -1,10 +1,10 @@
 """Execute a :class:`~cliport6d.actions.KeypointSequence` on the Panda with mplib motion planning.
 
 The one executor for oracles and learned policies alike (one module past 400 lines: planning,
-execution, the reachability checks and the planner's random streams all act on one mplib planner). For each keypoint: reach the point
-``approach`` metres above it, descend, move the gripper to the keypoint's state, rise ``retreat``
-metres; after the last keypoint return to the home pose so the next capture sees an unoccluded
-table. No camera renders during motion.
+execution, the reachability checks and the planner's random streams all act on one mplib
+planner). For each keypoint: reach the point ``approach`` metres above it, descend, move the
+gripper to the keypoint's state, rise ``retreat`` metres; after the last keypoint return to the
+home pose so the next capture sees an unoccluded table. No camera renders during motion.
 
 How a move is planned (``Executor._plan``): a turn about the tool axis alone (tilting a cup to
 pour) is the last joint alone; otherwise a screw motion (a straight line in SE(3), what approaches,
@@ -78,8 +78,6 @@ _SCREW_DRIFT = 0.6
 # A half turn about z (wxyz). On the right of a keypoint's rotation it turns the TCP about its own
 # axis: the top-down flip between the two maps z to -z and so commutes with it.
 _HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])
-
-
 
 _LIBC = ctypes.CDLL(None)  # the process's own C library
 _OMPL_LOG_NONE = 6  # ompl::msg::LOG_NONE
