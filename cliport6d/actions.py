@@ -81,14 +81,29 @@ class Keypoint:
 
 @dataclass(frozen=True)
 class KeypointSequence:
-    """An action: keypoints executed in order."""
+    """An action: keypoints executed in order.
+
+    ``yaw_symmetry`` (a label, stored in demos, not read by the executor): how many turns in a full
+    turn about the vertical make the same outcome when *every* keypoint's yaw turns by it together:
+    4 for a cube grasped and put into a round bowl, 2 for a block placed across a stand (the
+    fingers and the held block are the same turned by a half turn, a quarter turn would put the
+    fingers along the row), 1 for none. Training labels the action turned so that its first
+    keypoint's yaw is one representative (:func:`cliport6d.data.labels.canonical_yaw_bin`), so one
+    picture carries one label instead of whichever turn the oracle happened to choose; the
+    relative turns between keypoints, which the transport predicts, stay the oracle's.
+    """
 
     keypoints: tuple[Keypoint, ...]
+    yaw_symmetry: int = 1
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "keypoints", tuple(self.keypoints))
         if not self.keypoints:
             raise ValueError("a KeypointSequence needs at least one keypoint")
+        s = self.yaw_symmetry
+        if isinstance(s, bool) or int(s) != s or s < 1:
+            raise ValueError(f"yaw_symmetry must be an integer >= 1 (1: none), got {s!r}")
+        object.__setattr__(self, "yaw_symmetry", int(s))
 
     def __len__(self) -> int:
         return len(self.keypoints)
@@ -101,15 +116,16 @@ class KeypointSequence:
 
 
 def pick_place(pick: Pose | Sequence[float], place: Pose | Sequence[float], pick_yaw: float = 0.0,
-               place_yaw: float = 0.0, approach: float = 0.1) -> KeypointSequence:
+               place_yaw: float = 0.0, approach: float = 0.1, yaw_symmetry: int = 1) -> KeypointSequence:
     """CLIPort's primitive as two keypoints: grasp at ``pick``, release at ``place``, each approached
-    and left straight along z by ``approach`` metres. Positions are (3,) world TCP targets."""
+    and left straight along z by ``approach`` metres. Positions are (3,) world TCP targets;
+    ``yaw_symmetry``: the action's (:class:`KeypointSequence`)."""
     p0 = pick.position if isinstance(pick, Pose) else np.asarray(pick, dtype=np.float64)
     p1 = place.position if isinstance(place, Pose) else np.asarray(place, dtype=np.float64)
     return KeypointSequence((
         Keypoint.from_euler(p0, (0.0, 0.0, pick_yaw), gripper=GRIPPER_CLOSED, approach=approach, retreat=approach),
         Keypoint.from_euler(p1, (0.0, 0.0, place_yaw), gripper=GRIPPER_OPEN, approach=approach, retreat=approach),
-    ))
+    ), yaw_symmetry)
 
 
 # Push primitive (CLIPort's ``primitives.push``, for the Panda's closed fingers instead of a spatula).

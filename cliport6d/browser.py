@@ -29,7 +29,7 @@ from urllib.parse import quote
 from cliport6d import browser3d
 from cliport6d.curves import plot_run
 from cliport6d.io import episode_viz_dir, safe_name, write_text_atomic
-from cliport6d.report import ResultsTable, cell_text, load_results, results_table, row_name
+from cliport6d.report import ResultsTable, cell_text, load_published, load_results, published_rows, results_table, row_name
 
 _STYLE = """
 body { font-family: sans-serif; margin: 1.5em; color: #222; }
@@ -117,8 +117,9 @@ def _slugs(results: list[dict]) -> dict[str, str]:
     return _unique_names({r["_file"]: safe_name(Path(r["_file"]).name.removesuffix(".json")) for r in results})
 
 
-def _table_html(table: ResultsTable, links: dict[str, str]) -> list[str]:
-    """The results table; each cell links (``links``: result file -> URL) to its episodes."""
+def _table_html(table: ResultsTable, links: dict[str, str], theirs: list[list[str]] = ()) -> list[str]:
+    """The results table; each cell links (``links``: result file -> URL) to its episodes;
+    ``theirs``: rows of published scores (:func:`~cliport6d.report.published_rows`) below ours."""
     out = ["<table><tr><th>agent</th>" + "".join(f"<th>{_e(h)}</th>" for h in table.header()) + "</tr>"]
     for name in table.rows:
         cells = []
@@ -126,6 +127,8 @@ def _table_html(table: ResultsTable, links: dict[str, str]) -> list[str]:
             r = table.cells.get((name, c))
             cells.append("<td>-</td>" if r is None else f'<td><a href="{links[r["_file"]]}">{_e(cell_text(r))}</a></td>')
         out.append(f"<tr><th>{_e(name)}</th>{''.join(cells)}</tr>")
+    for name, *cells in theirs:
+        out.append(f'<tr class="theirs"><th>{_e(name)}</th>' + "".join(f"<td>{_e(c)}</td>" for c in cells) + "</tr>")
     out.append("</table>")
     return out
 
@@ -216,15 +219,19 @@ def result_page(r: dict, page_dir: Path, index_href: str, plotly_href: str | Non
 
 
 def index_page(split: str, table: ResultsTable | None, runs: list[Run], others: list[dict], links: dict[str, str],
-               out: Path, curves: dict[Path, Path]) -> str:
-    """``index.html`` in ``out``: the ``split`` table (None: no such results), then each run's
-    curves (``curves[run.path]``, a PNG, where the run has training rows) and evaluations, then
-    the results of no run."""
+               out: Path, curves: dict[Path, Path], published: tuple[str, dict] | None = None) -> str:
+    """``index.html`` in ``out``: the ``split`` table (None: no such results) with the rows of
+    ``published`` ((source, rows) of :func:`~cliport6d.report.load_published`) below it, then each
+    run's curves (``curves[run.path]``, a PNG, where the run has training rows) and evaluations,
+    then the results of no run."""
     body = [f"<h1>Evaluation results ({_e(split)} split)</h1>"]
     if table is not None:
+        theirs = published_rows(table, published[1], None) if published else []
         body += ["<p>Mean score (0-100, CLIPort's partial-credit scale) +- 95% confidence interval over episodes; "
                  "success rate in brackets. Rows marked (privileged) read simulator state at test time. "
-                 "Each cell links to its episodes.</p>", *_table_html(table, links)]
+                 "Each cell links to its episodes.</p>", *_table_html(table, links, theirs)]
+        if theirs:
+            body.append(f"<p>Rows marked (theirs): published mean scores, not run here ({_e(published[0])}).</p>")
     else:
         body.append(f"<p>No {_e(split)} results; the evaluations found are listed below.</p>")
     for run in runs:
@@ -239,9 +246,11 @@ def index_page(split: str, table: ResultsTable | None, runs: list[Run], others: 
     return _page("cliport6d evaluation results", body)
 
 
-def write_browser(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test") -> Path:
+def write_browser(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test",
+                  published: str | Path | None = None) -> Path:
     """Write ``out_dir/index.html`` and one ``out_dir/episodes/<result>.html`` per result JSON
-    under ``folders`` (every split; the table shows ``split``); returns the index path."""
+    under ``folders`` (every split; the table shows ``split``, with the rows of the ``published``
+    scores file beside ours); returns the index path."""
     folders = list(folders)
     out = Path(out_dir)
     results = load_results(folders, None)
@@ -267,7 +276,8 @@ def write_browser(folders: Iterable[str | Path], out_dir: str | Path, split: str
     in_runs = {r["_file"] for run in runs for r in run.results}
     others = [r for r in results if r["_file"] not in in_runs]
     return write_text_atomic(out / "index.html", index_page(split, results_table(shown, split) if shown else None, runs, others,
-                                                            links, out, curves))
+                                                            links, out, curves,
+                                                            load_published(published) if published else None))
 
 
 def _write_curves(runs: list[Run], folder: Path) -> dict[Path, Path]:

@@ -111,7 +111,9 @@ def evaluate(cfg: DictConfig) -> list[Path]:
     mode = OmegaConf.to_container(cfg.mode, resolve=True)
     if cfg.agent == "model":
         # The eval's mode must be the one the model was trained with (an error names the difference).
-        agents = [(p, load_checkpoint(p, mode_cfg=mode, trust=bool(cfg.trust_checkpoint))) for p in resolve_checkpoints(str(cfg.checkpoint), run, tasks, cfg.split, str(cfg.best_by))]
+        ranked_by = expand_tasks(cfg.best_over) if cfg.best_over else tasks
+        agents = [(p, load_checkpoint(p, mode_cfg=mode, trust=bool(cfg.trust_checkpoint)))
+                  for p in resolve_checkpoints(str(cfg.checkpoint), run, ranked_by, cfg.split, str(cfg.best_by))]
     elif cfg.agent in ("random", "oracle", "oracle_labels"):
         agents = [(None, None)]
     else:
@@ -197,7 +199,8 @@ def _evaluate_checkpoint(cfg: DictConfig, tasks: list[str], out_dir: Path, mode:
                   "model": ck.model_cfg.get("name", "model") if ck is not None else cfg.agent,
                   "n_demos": n_demos, "checkpoint": ck_name, "checkpoint_path": str(ckpt_path) if ckpt_path else None,
                   "checkpoint_sha256": key["checkpoint_sha256"],
-                  "step": ck.extra.get("step") if ck is not None else None, "privileged": setup.policy(ck).privileged,
+                  "step": ck.extra.get("step") if ck is not None else None,
+                  "trained_on": ck.extra.get("tasks") if ck is not None else None, "privileged": setup.policy(ck).privileged,
                   "summary": summary, "episodes": episodes, "config": config}
         path = write_json_atomic(result_file, result)
         journal.remove()

@@ -22,7 +22,7 @@ from cliport6d.io import write_text_atomic
 # eval.yaml keys that do not change an episode's outcome: a journal written under other values of
 # these still holds the same episodes (``n_episodes``: the seeds are a prefix of a longer list).
 NOT_IN_KEY = ("threads", "n_episodes", "save_viz", "save_video", "viz_episodes", "video_camera", "log_level",
-              "checkpoint", "best_by", "skip_done", "trust_checkpoint", "backend", "ray")
+              "checkpoint", "best_by", "best_over", "skip_done", "trust_checkpoint", "backend", "ray")
 
 
 def journal_file(result_file: str | Path) -> Path:

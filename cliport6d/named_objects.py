@@ -21,7 +21,7 @@ import numpy as np
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence
 from cliport6d.colors import SEEN_COLORS, goal_colors
-from cliport6d.sim.gripper import GRASP_BELOW_TOP, choose_grasp
+from cliport6d.sim.gripper import GRASP_BELOW_TOP, GRASP_CLEARANCE, choose_grasp, finger_clearance
 from cliport6d.sim.layout import Layout
 from cliport6d.sim.objects import actor_pose
 from cliport6d.sim.shapes import ShapeSpec, make_shape, rot2
@@ -157,10 +157,11 @@ class ByRelative(ByColour):
 
 
 def grasp_lift_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, place_xy: np.ndarray, release_z: float,
-                     place_yaw: float, hover: float | None = None) -> KeypointSequence:
+                     place_yaw: float, hover: float | None = None, yaw_symmetry: int = 1) -> KeypointSequence:
     """A top-down grasp, lift and place from (2,) TCP xy, TCP heights and gripper yaws: above the
     grasp, grasp (close), lift to ``CARRY_Z``, above the place, [down to ``hover`` above the
-    release, still closed,] release (open), rise: 6 keypoints, 7 with ``hover``."""
+    release, still closed,] release (open), rise: 6 keypoints, 7 with ``hover``; ``yaw_symmetry``:
+    the action's (:class:`~cliport6d.actions.KeypointSequence`)."""
     pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
     kp = Keypoint.from_euler
     stop = () if hover is None else (kp([*place_xy, release_z + hover], place, gripper=GRIPPER_CLOSED),)
@@ -172,7 +173,7 @@ def grasp_lift_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, plac
         *stop,
         kp([*place_xy, release_z], place, gripper=GRIPPER_OPEN),
         kp([*place_xy, CARRY_Z], place, gripper=GRIPPER_OPEN),
-    ))
+    ), yaw_symmetry)
 
 
 def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
@@ -189,4 +190,22 @@ def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
     grasp_z = pose.position[2] + spec.height - GRASP_BELOW_TOP
     place_xy = np.asarray(place_xy, dtype=np.float64) + rot2(yaw) @ g.xy
     release_z = rest_z + DROP + spec.height - GRASP_BELOW_TOP
-    return grasp_lift_place(grasp_xy, grasp_z, pick_yaw, place_xy, release_z, place_yaw)
+    return grasp_lift_place(grasp_xy, grasp_z, pick_yaw, place_xy, release_z, place_yaw,
+                            yaw_symmetry=grasp_symmetry(spec, grasp_xy, pick_yaw, obstacles))
+
+
+def grasp_symmetry(spec: ShapeSpec, grasp_xy: np.ndarray, pick_yaw: float,
+                   obstacles: Sequence[tuple[np.ndarray, float]]) -> int:
+    """The ``yaw_symmetry`` of a :func:`top_down_move` of ``spec``, grasped at (2,) ``grasp_xy`` with
+    ``pick_yaw`` among ``obstacles``: the move keeps the object's yaw, so the move turned by one of
+    the shape's symmetries (a cube's quarter turn) is the same when the grasp is at the centre the
+    shape turns about and the turned fingers clear the obstacles as the chosen ones do; otherwise
+    only the fingers' half turn (for a shape symmetric under it), or none. A disc (symmetry 0)
+    counts as a 12-fold shape."""
+    half_turn = 2 if spec.symmetry <= 0 or round(2 * np.pi / spec.symmetry) % 2 == 0 else 1
+    if np.linalg.norm(spec.grasp.xy) > 1e-6:  # a turned grasp is another grasp point, another cell
+        return 1
+    n = 12 if spec.symmetry <= 0 else int(round(2 * np.pi / spec.symmetry))
+    want = min(finger_clearance(grasp_xy, pick_yaw, obstacles), GRASP_CLEARANCE)
+    turned = [finger_clearance(grasp_xy, pick_yaw + 2 * np.pi * j / n, obstacles) for j in range(1, n)]
+    return n if all(c >= want - 1e-9 for c in turned) else half_turn

@@ -188,7 +188,8 @@ class OraclePolicy:
     """The task's scripted expert (privileged by construction: the reference upper bound).
 
     With ``labels`` (``agent=oracle_labels``) each action is rounded to that mode's training labels
-    (cell centres, yaw / roll / pitch bin centres, gripper) and executed the way
+    (cell centres, yaw / roll / pitch bin centres, gripper; the action turned by its
+    ``yaw_symmetry`` to the canonical yaw training labels it with) and executed the way
     :class:`ModelPolicy` executes a prediction of those labels, losing the oracle's execution
     options (straight, speed, hold; approach / retreat become the mode's) through
     :func:`labels_to_action`, as a prediction is (planar: z from the heightmap; a push task's

@@ -49,9 +49,31 @@ def load_results(folders: Iterable[str | Path], split: str | None) -> list[dict]
 
 
 def row_name(r: dict) -> str:
-    """The table row of result ``r``: the model's name or the baseline agent, marked if privileged."""
+    """The table row of result ``r``: the model's name or the baseline agent, marked if privileged,
+    and a model trained on several tasks marked with how many (so that one model config trained
+    single-task and multi-task gets two rows)."""
     name = r["model"] if r["agent"] == "model" else r["agent"]
+    trained_on = r.get("trained_on") or []
+    if r["agent"] == "model" and len(trained_on) > 1:
+        name += f" (multi-task, {len(trained_on)} tasks)"
     return name + (" (privileged)" if r["privileged"] else "")
+
+
+def load_published(path: str | Path) -> tuple[str, dict[str, dict[str, dict[int, float]]]]:
+    """A published-scores file (``configs/published/*.yaml``: ``source`` and ``rows: {row: {task:
+    {n_demos: score}}}``) -> (source, rows); a clear error naming the file when it is malformed."""
+    from omegaconf import OmegaConf
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no published-scores file (see configs/published/)")
+    try:
+        data = OmegaConf.to_container(OmegaConf.load(path))
+        rows = {str(row): {str(t): {int(n): float(v) for n, v in cells.items()} for t, cells in tasks.items()}
+                for row, tasks in data["rows"].items()}
+        return str(data["source"]), rows
+    except (KeyError, TypeError, AttributeError, ValueError) as e:
+        raise ValueError(f"{path}: expected 'source' and 'rows: {{row: {{task: {{n_demos: score}}}}}}' ({e})") from e
 
 
 @dataclass
@@ -134,10 +156,30 @@ def mean_cell(table: ResultsTable, row: str, tasks: list[str]) -> str:
     return text if len(got) == len(tasks) else f"{text}, {len(got)} of {len(tasks)} tasks"
 
 
+def published_rows(table: ResultsTable, published: dict[str, dict[str, dict[int, float]]],
+                   mean_over: list[str] | None) -> list[list[str]]:
+    """Markdown rows of published scores, one per published row, in the table's columns (a cell
+    where the source has the column's task at its demo count, ``-`` elsewhere), each marked as theirs."""
+    out = []
+    for name, tasks in published.items():
+        cells = [f"{tasks[t][n]:.1f}" if n in tasks.get(t, {}) else "-" for t, n in table.columns]
+        if mean_over:  # as mean_cell: each task's largest demo count among the table's columns
+            got = []
+            for t in mean_over:
+                counts = [n for task, n in table.columns if task == t and n in tasks.get(t, {})]
+                if counts:
+                    got.append(tasks[t][max(counts)])
+            cells.append("-" if not got else f"{sum(got) / len(got):.1f}"
+                         + ("" if len(got) == len(mean_over) else f", {len(got)} of {len(mean_over)} tasks"))
+        out.append([f"{name} (theirs)", *cells])
+    return out
+
+
 def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str = "test",
-                 mean_over: list[str] | None = None) -> Path:
+                 mean_over: list[str] | None = None, published: str | Path | None = None) -> Path:
     """Gather results under ``folders`` into ``out_dir/report.md`` and ``report.csv``; with
-    ``mean_over`` (task names), a last column gives each row's mean over those tasks."""
+    ``mean_over`` (task names), a last column gives each row's mean over those tasks; with
+    ``published`` (a :func:`load_published` file), rows of published scores beside ours."""
     folders = list(folders)
     results = load_results(folders, split)
     if not results:
@@ -164,7 +206,13 @@ def write_report(folders: Iterable[str | Path], out_dir: str | Path, split: str 
         if mean_over:
             cells.append(mean_cell(table, name, mean_over))
         rows.append([name, *cells])
+    source = None
+    if published is not None:
+        source, theirs = load_published(published)
+        rows += published_rows(table, theirs, mean_over)
     md += markdown_table(["agent", *table.header(), *([f"mean over {len(mean_over)} tasks"] if mean_over else [])], rows)
+    if source is not None:
+        md += ["", f"Rows marked (theirs): published mean scores, not run here ({source}; {Path(published).name})."]
     for name in table.rows:
         for c, title in zip(table.columns, table.header()):
             if rs := table.hidden.get((name, c)):

@@ -25,7 +25,7 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from cliport6d import cpu
-from cliport6d.data.dataset import DatasetError, DemoDataset
+from cliport6d.data.dataset import BALANCES, DatasetError, DemoDataset
 from cliport6d.data.labels import LabelSpec
 from cliport6d.io import write_text_atomic
 from cliport6d.models import build_model, load_checkpoint, save_checkpoint
@@ -179,12 +179,22 @@ RESUMABLE_KEYS = ("resume", "trust_checkpoint", "stop_at", "train_minutes", "log
                   "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level", "logger")
 
 
-def check_resume_config(stored: dict | None, current: dict, where: Path) -> None:
+# train.yaml keys added after runs were made, with the value that reproduces how those runs trained.
+EARLIER_BEHAVIOUR = {"task_balance": "steps"}
+
+
+def check_resume_config(stored: dict | None, current: dict, where: Path, n_tasks: int = 1) -> None:
     """Refuse to resume the run whose last checkpoint ``where`` was written under ``stored`` with
     ``current``, a config that differs outside :data:`RESUMABLE_KEYS`. Keys newer than the
-    checkpoint are not compared, nor ``model`` / ``mode`` (:func:`load_checkpoint` compares those)."""
+    checkpoint are compared with :data:`EARLIER_BEHAVIOUR` where it has them and not at all
+    otherwise, nor are ``model`` / ``mode`` (:func:`load_checkpoint` compares those);
+    ``task_balance`` only with several tasks (``n_tasks``), since with one task every balance draws
+    the same batches."""
     if stored is None:
         return
+    stored = {**EARLIER_BEHAVIOUR, **stored}
+    if n_tasks == 1:
+        stored, current = ({k: v for k, v in d.items() if k != "task_balance"} for d in (stored, current))
 
     def changed(a: dict, b: dict, prefix: str) -> list[str]:
         out = []
@@ -215,6 +225,8 @@ def train(cfg: DictConfig) -> Path:
     check_removed(cfg, REMOVED_KEYS)
     check_weights(cfg.model)  # a missing pretrained encoder stops here, before demos are read
     check_loggers(cfg.logger)
+    if cfg.task_balance not in BALANCES:
+        raise ValueError(f"task_balance={cfg.task_balance!r}: expected one of {list(BALANCES)} (configs/train.yaml)")
     cpu.configure(cfg.threads or None)  # first: threads started later inherit its settings
     rank, world = _dist()
     with run_lock(cfg.run_dir) if rank == 0 else contextlib.nullcontext():
@@ -240,7 +252,7 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     last = ckdir / "last.pt"
     if cfg.resume and last.exists():
         ck = load_checkpoint(last, cfg.model, mode, map_location=device, trust=bool(cfg.trust_checkpoint))
-        check_resume_config(ck.extra.get("config"), OmegaConf.to_container(cfg, resolve=True), last)
+        check_resume_config(ck.extra.get("config"), OmegaConf.to_container(cfg, resolve=True), last, len(tasks))
         model = ck.model
         start = int(ck.extra["step"])
         elapsed0 = float(ck.extra.get("elapsed_s", 0.0))
@@ -300,7 +312,8 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
             order_rng = np.random.default_rng([int(cfg.seed), step]) if world > 1 else None
             torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
             batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
-                                                 order_rng=order_rng, shard=(rank, world))), device)
+                                                 order_rng=order_rng, shard=(rank, world),
+                                                 balance=str(cfg.task_balance))), device)
             total, parts = net(batch)
             if not _agreed([bool(torch.isfinite(total))], world, device, by="all")[0]:  # before backward: the optimiser steps inside it
                 raise NonFiniteLossError(

@@ -11,6 +11,7 @@ agent: model          # model | random | oracle | oracle_labels (the oracle roun
 checkpoint: best      # best (highest val score) | all | last | /path/to/checkpoint.pt
 trust_checkpoint: false  # true: unpickle a checkpoint that holds more than tensors (runs code it carries)
 best_by: score        # checkpoint=best ranks val results by: score (mean, CLIPort) | success (success rate)
+best_over: null       # checkpoint=best ranks by the val results of these tasks (a name, list or group; null: the tasks evaluated), e.g. a multi-task model on unseen tasks
 n_episodes: 100
 demo_seeds: null      # DATA_DIR: evaluate on the seeds of the demos there (split=train: the fit check)
 skip_done: false      # true: keep a result JSON already written for this checkpoint (same SHA-256), config and seeds

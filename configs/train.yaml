@@ -16,6 +16,7 @@ data_dir: data
 run_dir: runs/${model.name}-n${n_demos}
 steps: 1000
 augment: true         # SE(2) rotation (up to the mode's augment_rotation_deg) + translation of maps and labels
+task_balance: tasks   # several tasks: each sample's task drawn uniformly (tasks) or all steps shuffled together (steps)
 seed: 0
 resume: false         # continue exactly from run_dir/checkpoints/last.pt
 trust_checkpoint: false  # true: unpickle a checkpoint that holds more than tensors (runs code it carries)

@@ -8,6 +8,18 @@ import pytest
 os.environ.setdefault("OMP_NUM_THREADS", "2")
 
 
+def mode_config(name: str) -> dict:
+    """``configs/mode/<name>.yaml`` as Hydra resolves it (defaults merged)."""
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+    from omegaconf import OmegaConf
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        return OmegaConf.to_container(compose("train", overrides=[f"mode={name}"]).mode, resolve=True)
+
+
 def pytest_configure(config):
     config.addinivalue_line("markers", "faults: the fault suite (tests/test_faults.py, docs/reliability.md): "
                                        "kills, corrupt files, second writers, bad input")

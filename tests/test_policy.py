@@ -7,8 +7,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence, pick_place
 from cliport6d.data.labels import LabelSpec, encode
@@ -16,14 +14,9 @@ from cliport6d.geometry import bin_to_yaw, yaw_to_bin
 from cliport6d.models.cliport import PredictedKeypoint
 from cliport6d.perception import TopDown
 from cliport6d.policy import ModelPolicy, OraclePolicy, PlanarPrimitive, RandomPolicy
+from conftest import mode_config
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
-
-
-def mode_config(name: str) -> dict:
-    """``configs/mode/<name>.yaml`` as Hydra resolves it (defaults merged)."""
-    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
-        return OmegaConf.to_container(compose("train", overrides=[f"mode={name}"]).mode, resolve=True)
 
 
 MODE = mode_config("planar_tiny")

@@ -37,3 +37,23 @@ def test_report_names_hidden_steps_and_episode_seconds(tmp_path):
     assert "| oracle (privileged) | open-drawer (100 demos) | 2 | 2.5 | 2.0 | 3.5 | 2 |" in md
     # timing files are not results: the table has one model row and one oracle row
     assert md.count("| tiny |") == 2 and json.loads(timing_file(path).read_text())["result"] == path.name
+
+
+def test_a_multi_task_model_has_its_own_row_and_published_scores_sit_beside_ours(tmp_path):
+    import pytest
+
+    results = tmp_path / "results"
+    single, multi = _result("model", 100, 60.0), {**_result("model", 200, 40.0), "trained_on": [TASK, "close-drawer"]}
+    write_json_atomic(results / "single.json", {**single, "trained_on": [TASK]})
+    write_json_atomic(results / "multi.json", multi)
+    published = tmp_path / "theirs.yaml"
+    published.write_text(f"source: a paper\nrows:\n  Theirs:\n    {TASK}: {{1: 5.0, 100: 88.5}}\n    close-drawer: {{100: 1.0}}\n")
+    md = write_report([results], tmp_path / "out", mean_over=[TASK, "close-drawer"], published=published).read_text()
+    assert "| tiny | 60.0 +- 1.0 (60%) | 60.0 (60%), 1 of 2 tasks |" in md
+    assert "| tiny (multi-task, 2 tasks) | 40.0 +- 1.0 (40%) |" in md
+    # only the table's columns: open-drawer at 100 demos (close-drawer has no column here)
+    assert "| Theirs (theirs) | 88.5 | 88.5, 1 of 2 tasks |" in md
+    assert "Rows marked (theirs): published mean scores, not run here (a paper; theirs.yaml)." in md
+    published.write_text("rows: [1, 2]\n")
+    with pytest.raises(ValueError, match="theirs.yaml"):
+        write_report([results], tmp_path / "out", published=published)

@@ -32,7 +32,9 @@ from cliport6d.perception import TopDown
 FORMAT = "cliport6d-episode"
 FORMAT_VERSION = 1
 KEYPOINT_FIELDS = ("position", "quat", "rc", "yaw", "yaw_bin", "z", "roll", "pitch", "roll_bin", "pitch_bin",
-                   "gripper", "approach", "retreat")
+                   "gripper", "approach", "retreat", "yaw_symmetry")
+# Fields that files written before them lack, read as this value per keypoint (no symmetry).
+DEFAULT_KEYPOINT_FIELDS = {"yaw_symmetry": 1}
 
 
 class EpisodeFileError(ValueError):
@@ -145,13 +147,21 @@ def read_episode(path: str | Path, expect_spec: LabelSpec | None = None, load_vi
                 steps.append(Step(
                     color=g["color"][()], height=g["height"][()], valid=g["valid"][()],
                     instruction=str(g.attrs["instruction"]), reward=float(g.attrs["reward"]),
-                    keypoints={k: g[f"keypoints/{k}"][()] for k in KEYPOINT_FIELDS}, views=views,
+                    keypoints=_keypoints(g["keypoints"]), views=views,
                 ))
         except (KeyError, OSError, ValueError) as e:
             raise EpisodeFileError(f"{path}: corrupt or incomplete episode ({e}); delete it and re-run scripts/demos.py") from e
         return Episode(path=path, task=str(f.attrs["task"]), split=str(f.attrs["split"]), seed=int(f.attrs["seed"]),
                        label_spec=spec, info=json.loads(f.attrs["episode_info"]), config=json.loads(f.attrs["config"]),
                        steps=steps, reward=float(f.attrs["reward"]))
+
+
+def _keypoints(g: h5py.Group) -> dict[str, np.ndarray]:
+    out = {k: g[k][()] for k in KEYPOINT_FIELDS if k not in DEFAULT_KEYPOINT_FIELDS or k in g}
+    k = len(out["rc"])
+    for name, value in DEFAULT_KEYPOINT_FIELDS.items():
+        out.setdefault(name, np.full(k, value, np.int64))
+    return out
 
 
 def list_episodes(data_dir: str | Path, task: str, split: str) -> list[Path]:

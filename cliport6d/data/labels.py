@@ -2,8 +2,11 @@
 
 Per keypoint k of a step: ``rc`` (row, col) cell of the TCP position on the heightmap spec;
 ``yaw`` (radians) and ``yaw_bin`` of ``n_rotations``; ``z`` metres above the spec's z_min;
-``roll`` / ``pitch`` (radians) and their bins; ``gripper`` (1 closed, 0 open). All rotations are
-the keypoint's, relative to the top-down grasp, in the package Euler convention.
+``roll`` / ``pitch`` (radians) and their bins; ``gripper`` (1 closed, 0 open); ``yaw_symmetry``
+(the action's, :class:`~cliport6d.actions.KeypointSequence`, repeated per keypoint). All rotations
+are the keypoint's, relative to the top-down grasp, in the package Euler convention. ``yaw_bin``
+is canonical: the action turned by the multiple of its symmetry's turn that
+:func:`canonical_yaw_bin` picks.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import numpy as np
 
 from cliport6d.actions import Keypoint, KeypointSequence
 from cliport6d.geometry import HeightmapSpec, bin_to_yaw, yaw_to_bin
+from cliport6d.sim.gripper import WRIST_YAW_RANGE
 
 
 @dataclass(frozen=True)
@@ -47,17 +51,41 @@ class LabelSpec:
         return bin_to_yaw(k, max(self.roll_pitch_bins, 1))
 
 
+def canonical_yaw_bin(yaw_bin: np.ndarray, symmetry: np.ndarray, n_rotations: int) -> np.ndarray:
+    """Yaw bins ``(..., K)`` of actions of K keypoints, each action turned as a whole to one
+    representative of its equivalent turns: ``symmetry (..., K)`` int, the action's
+    ``yaw_symmetry`` (read from keypoint 0) -> ``(..., K)`` int64 bins.
+
+    With symmetry s the equivalent turns are the multiples of ``n / g`` bins, g = gcd(s, n) (a turn
+    of 2 pi / s that is no whole number of bins is no equivalence: a pentagon in 12 bins keeps its
+    label). Every keypoint is turned by the one such multiple that brings keypoint 0 into
+    ``[b0, b0 + n / g)``, b0 the first bin centred inside the wrist's range (``WRIST_YAW_RANGE``), so
+    the first keypoint is a yaw the wrist reaches with a straight move (each such window lies inside
+    the range for g >= 2) and the turns between keypoints stay as they were.
+    """
+    b = np.asarray(yaw_bin, dtype=np.int64)
+    s = np.broadcast_to(np.asarray(symmetry, dtype=np.int64), b.shape)
+    if b.shape[-1] == 0:
+        return b
+    period = n_rotations // np.gcd(np.maximum(s[..., :1], 1), n_rotations)
+    b0 = int(np.ceil(WRIST_YAW_RANGE[0] / (2 * np.pi / n_rotations) - 1e-9))
+    first = b[..., :1]
+    shift = np.where(period < n_rotations, b0 + (first - b0) % period - first, 0)
+    return ((b + shift) % n_rotations).astype(np.int64)
+
+
 def encode(action: KeypointSequence, spec: LabelSpec) -> dict[str, np.ndarray]:
     """Labels of one action: arrays with a leading keypoint axis K (see the module docstring)."""
     pos = np.stack([kp.position for kp in action])
     euler = np.stack([kp.euler for kp in action])
+    symmetry = np.full(len(action), action.yaw_symmetry, np.int64)
     z0 = spec.heightmap.bounds[2][0]
     return {
         "position": pos.astype(np.float32),
         "quat": np.stack([kp.quat for kp in action]).astype(np.float32),
         "rc": spec.heightmap.world_to_pixel(pos).astype(np.int64),
         "yaw": euler[:, 2].astype(np.float32),
-        "yaw_bin": yaw_to_bin(euler[:, 2], spec.n_rotations),
+        "yaw_bin": canonical_yaw_bin(yaw_to_bin(euler[:, 2], spec.n_rotations), symmetry, spec.n_rotations),
         "z": (pos[:, 2] - z0).astype(np.float32),
         "roll": euler[:, 0].astype(np.float32),
         "pitch": euler[:, 1].astype(np.float32),
@@ -66,6 +94,7 @@ def encode(action: KeypointSequence, spec: LabelSpec) -> dict[str, np.ndarray]:
         "gripper": np.array([kp.gripper for kp in action], np.float32),
         "approach": np.array([kp.approach for kp in action], np.float32),
         "retreat": np.array([kp.retreat for kp in action], np.float32),
+        "yaw_symmetry": symmetry,
     }
 
 

@@ -13,13 +13,16 @@ from cliport6d.data.dataset import collate
 from cliport6d.data.labels import LabelSpec
 from cliport6d.models import PredictedKeypoint
 
-LABEL_KEYS = ("rc", "yaw_bin", "z", "roll_bin", "pitch_bin", "gripper")
+LABEL_KEYS = ("rc", "yaw_bin", "z", "roll_bin", "pitch_bin", "gripper", "yaw_symmetry")
 
 
-def circular_bin_error(a: int, b: int, n: int) -> int:
-    """Distance between bins ``a`` and ``b`` of ``n`` around the circle (0 .. n // 2)."""
-    d = (int(a) - int(b)) % n
-    return min(d, n - d)
+def circular_bin_error(a: int, b: int, n: int, symmetry: int = 1) -> int:
+    """Distance between bins ``a`` and ``b`` of ``n`` around the circle, counting bins a period
+    ``n / gcd(symmetry, n)`` apart as one (an action's ``yaw_symmetry``, as
+    :func:`~cliport6d.data.labels.canonical_yaw_bin` does): 0 .. period // 2."""
+    period = n // int(np.gcd(max(int(symmetry), 1), n))
+    d = (int(a) - int(b)) % period
+    return min(d, period - d)
 
 
 def rank_of(probs: np.ndarray, index: tuple[int, ...]) -> tuple[float, int]:
@@ -30,7 +33,7 @@ def rank_of(probs: np.ndarray, index: tuple[int, ...]) -> tuple[float, int]:
 
 def batch_labels(batch: Mapping[str, Any]) -> dict[str, np.ndarray]:
     """The labels of a one-sample ``batch`` (``collate`` layout): ``rc (K, 2) int64``, ``yaw_bin``,
-    ``roll_bin``, ``pitch_bin (K,) int64``, ``z``, ``gripper (K,) float32``."""
+    ``roll_bin``, ``pitch_bin``, ``yaw_symmetry (K,) int64``, ``z``, ``gripper (K,) float32``."""
     n = int(batch["n_keypoints"][0])
     return {k: batch[f"kp_{k}"][0, :n].numpy() for k in LABEL_KEYS}
 
@@ -86,10 +89,10 @@ def _cell_fields(prefix: str, pred_rc: tuple[int, int] | None, label_rc: np.ndar
             f"{prefix}within_1": cheb <= 1, f"{prefix}within_2": cheb <= 2}
 
 
-def _bin_fields(name: str, pred: int | None, label: int, n: int) -> dict:
+def _bin_fields(name: str, pred: int | None, label: int, n: int, symmetry: int = 1) -> dict:
     if pred is None:
         return {f"{name}_err_bins": None, f"{name}_err_deg": None, f"{name}_exact": False}
-    e = circular_bin_error(pred, label, n)
+    e = circular_bin_error(pred, label, n, symmetry)
     return {f"{name}_err_bins": e, f"{name}_err_deg": e * 360.0 / n, f"{name}_exact": e == 0}
 
 
@@ -108,7 +111,9 @@ def compare_keypoint(est: KeypointEstimate | None, labels: Mapping[str, np.ndarr
     """The error fields of keypoint ``k`` of one decode against ``labels`` (:func:`step_labels`),
     each name after ``prefix``: cell distance (cells, mm), exact / within 1 / within 2 cells; yaw,
     rotation from ``k - 1``, roll and pitch as circular bin errors (bins, degrees, exact); z error
-    (signed and absolute, metres); gripper probability error and state; the stop decision.
+    (signed and absolute, metres); gripper probability error and state; the stop decision. A yaw
+    a multiple of the action's ``yaw_symmetry`` turn from the label's counts as exact (each
+    keypoint on its own: a decode turned as a whole is the same action).
 
     ``quantities`` (:func:`measured`) names those of ``yaw``, ``rot`` (only for ``k > 0``),
     ``roll_pitch``, ``z``, ``gripper``, ``stop`` the decode gives for ``k``; the others' fields are
@@ -128,7 +133,8 @@ def compare_keypoint(est: KeypointEstimate | None, labels: Mapping[str, np.ndarr
                               ("pitch", "roll_pitch", n_rp)):
         field = prefix + name
         if quantity in quantities:
-            rec |= _bin_fields(field, value(f"{name}_bin"), lab_bins[name], n)
+            symmetry = int(labels["yaw_symmetry"][k]) if name == "yaw" and "yaw_symmetry" in labels else 1
+            rec |= _bin_fields(field, value(f"{name}_bin"), lab_bins[name], n, symmetry)
         else:
             rec |= _none_fields(f"{field}_err_bins", f"{field}_err_deg", f"{field}_exact")
     z, lab_z = value("z"), float(labels["z"][k])

@@ -55,6 +55,8 @@ def finger_clearance(xy, yaw: float, obstacles: Sequence[tuple[np.ndarray, float
 # a screw move takes the shorter way round. A yaw near 0 is the same grasp as one near pi but asks
 # for a half turn of the wrist, which the executor can only do with its joint-space fall-back.
 WRIST_YAW_RANGE = (np.deg2rad(110.0), np.deg2rad(335.0))
+# How far (metres) the open fingers should clear other objects at a grasp (:func:`choose_grasp`).
+GRASP_CLEARANCE = 0.015
 HOME_YAW = np.pi
 
 
@@ -77,7 +79,7 @@ def wrist_pairs(pairs: Sequence[tuple[float, float]]) -> list[tuple[float, float
 
 
 def choose_grasp(xy, pairs: Sequence[tuple[float, float]], obstacles: Sequence[tuple[np.ndarray, float]] = (),
-                 want: float = 0.015,
+                 want: float = GRASP_CLEARANCE,
                  place_clearance: Callable[[float, float], float] | None = None) -> tuple[float, float]:
     """Of candidate ``(pick_yaw, place_yaw)`` pairs (any yaw representation), one whose place stays
     in the wrist's range, whose open fingers clear ``obstacles`` at the pick by ``want`` metres (or

@@ -100,4 +100,7 @@ class PutBlocksInBowls(Task):
         bowl = actor_pose(self.bowls[occupied.index(False) if False in occupied else 0])
         pick = block.position.copy()
         place = np.array([bowl.position[0], bowl.position[1], 0.006 + 2 * BLOCK_HALF + 0.01])
-        return pick_place(pick, place, pick_yaw=grasp_yaw(block.euler[2]), place_yaw=0.0)
+        # The block keeps its yaw into the round bowl, so the action turned by a quarter turn (the
+        # cube grasped by its other faces) is the same: one label per picture (yaw_symmetry).
+        yaw = grasp_yaw(block.euler[2])
+        return pick_place(pick, place, pick_yaw=yaw, place_yaw=yaw, yaw_symmetry=4)
