@@ -84,10 +84,12 @@ class KeypointSequence:
     """An action: keypoints executed in order.
 
     ``yaw_symmetry`` (a label, stored in demos, not read by the executor): how many turns in a full
-    turn about the vertical make the same outcome when *every* keypoint's yaw turns by it together:
-    4 for a cube grasped and put into a round bowl, 2 for a block placed across a stand (the
-    fingers and the held block are the same turned by a half turn, a quarter turn would put the
-    fingers along the row), 1 for none. Training labels the action turned so that its first
+    turn about the vertical make the same outcome when *every* keypoint's yaw turns by it together.
+    Any action of top-down keypoints has 2 at least: the parallel fingers are the same turned by a
+    half turn about the tool axis, so whatever they hold is held and moved the same way (the
+    executor's own half turn rests on it, :mod:`cliport6d.sim.robot`); a cube grasped and put into
+    a round bowl has 4; 1 (the default) is none, as for a tilted keypoint, where a turn about the
+    vertical is no turn about the tool axis. Training labels the action turned so that its first
     keypoint's yaw is one representative (:func:`cliport6d.data.labels.canonical_yaw_bin`), so one
     picture carries one label instead of whichever turn the oracle happened to choose; the
     relative turns between keypoints, which the transport predicts, stay the oracle's.
@@ -116,10 +118,11 @@ class KeypointSequence:
 
 
 def pick_place(pick: Pose | Sequence[float], place: Pose | Sequence[float], pick_yaw: float = 0.0,
-               place_yaw: float = 0.0, approach: float = 0.1, yaw_symmetry: int = 1) -> KeypointSequence:
+               place_yaw: float = 0.0, approach: float = 0.1, yaw_symmetry: int = 2) -> KeypointSequence:
     """CLIPort's primitive as two keypoints: grasp at ``pick``, release at ``place``, each approached
     and left straight along z by ``approach`` metres. Positions are (3,) world TCP targets;
-    ``yaw_symmetry``: the action's (:class:`KeypointSequence`)."""
+    ``yaw_symmetry``: the action's (:class:`KeypointSequence`; 2, the fingers', unless the task
+    knows more)."""
     p0 = pick.position if isinstance(pick, Pose) else np.asarray(pick, dtype=np.float64)
     p1 = place.position if isinstance(place, Pose) else np.asarray(place, dtype=np.float64)
     return KeypointSequence((
@@ -157,7 +160,7 @@ def push(start: Sequence[float], end: Sequence[float], approach: float = 0.1, sp
         Keypoint.from_euler(p0, (0.0, 0.0, yaw), gripper=GRIPPER_CLOSED, approach=approach, straight=True, push=True),
         Keypoint.from_euler(p1, (0.0, 0.0, yaw), gripper=GRIPPER_OPEN, retreat=approach, straight=True, speed=speed,
                             push=True),
-    ))
+    ), yaw_symmetry=2)  # the closed fingers sweep the same turned by a half turn
 
 
 def push_yaw(direction: Sequence[float]) -> float:

@@ -157,11 +157,12 @@ class ByRelative(ByColour):
 
 
 def grasp_lift_place(grasp_xy: np.ndarray, grasp_z: float, pick_yaw: float, place_xy: np.ndarray, release_z: float,
-                     place_yaw: float, hover: float | None = None, yaw_symmetry: int = 1) -> KeypointSequence:
+                     place_yaw: float, hover: float | None = None, yaw_symmetry: int = 2) -> KeypointSequence:
     """A top-down grasp, lift and place from (2,) TCP xy, TCP heights and gripper yaws: above the
     grasp, grasp (close), lift to ``CARRY_Z``, above the place, [down to ``hover`` above the
     release, still closed,] release (open), rise: 6 keypoints, 7 with ``hover``; ``yaw_symmetry``:
-    the action's (:class:`~cliport6d.actions.KeypointSequence`)."""
+    the action's (:class:`~cliport6d.actions.KeypointSequence`; 2, the fingers', unless the caller
+    knows more)."""
     pick, place = (0.0, 0.0, pick_yaw), (0.0, 0.0, place_yaw)
     kp = Keypoint.from_euler
     stop = () if hover is None else (kp([*place_xy, release_z + hover], place, gripper=GRIPPER_CLOSED),)
@@ -197,15 +198,14 @@ def top_down_move(obj, spec: ShapeSpec, place_xy: np.ndarray, rest_z: float,
 def grasp_symmetry(spec: ShapeSpec, grasp_xy: np.ndarray, pick_yaw: float,
                    obstacles: Sequence[tuple[np.ndarray, float]]) -> int:
     """The ``yaw_symmetry`` of a :func:`top_down_move` of ``spec``, grasped at (2,) ``grasp_xy`` with
-    ``pick_yaw`` among ``obstacles``: the move keeps the object's yaw, so the move turned by one of
-    the shape's symmetries (a cube's quarter turn) is the same when the grasp is at the centre the
-    shape turns about and the turned fingers clear the obstacles as the chosen ones do; otherwise
-    only the fingers' half turn (for a shape symmetric under it), or none. A disc (symmetry 0)
+    ``pick_yaw`` among ``obstacles``. Always the fingers' half turn; with it, the shape's own turns
+    (a cube's quarter turn; the move keeps the object's yaw, so the object ends turned by one of its
+    symmetries) when the grasp is at the centre the shape turns about and every turned grasp clears
+    the obstacles as the chosen one does: the least common multiple of the two. A disc (symmetry 0)
     counts as a 12-fold shape."""
-    half_turn = 2 if spec.symmetry <= 0 or round(2 * np.pi / spec.symmetry) % 2 == 0 else 1
     if np.linalg.norm(spec.grasp.xy) > 1e-6:  # a turned grasp is another grasp point, another cell
-        return 1
+        return 2
     n = 12 if spec.symmetry <= 0 else int(round(2 * np.pi / spec.symmetry))
     want = min(finger_clearance(grasp_xy, pick_yaw, obstacles), GRASP_CLEARANCE)
     turned = [finger_clearance(grasp_xy, pick_yaw + 2 * np.pi * j / n, obstacles) for j in range(1, n)]
-    return n if all(c >= want - 1e-9 for c in turned) else half_turn
+    return int(np.lcm(n, 2)) if all(c >= want - 1e-9 for c in turned) else 2

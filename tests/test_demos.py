@@ -10,6 +10,7 @@ from omegaconf import OmegaConf
 from cliport6d.data.episodes import EpisodeFileError, check_episode, list_episodes, read_episode
 from cliport6d.data.generate import DemoJob, generate
 from cliport6d.data.labels import LabelSpec, decode, encode
+from cliport6d.geometry import wrap_angle
 from cliport6d.sim.cameras import CONFIG_DIR, load_rig_config
 
 TASK = "put-blocks-in-bowls-seen-colors"
@@ -88,9 +89,12 @@ def test_labels_round_trip_through_decode():
     action = pick_place([-0.1, 0.05, 0.02], [0.0, -0.2, 0.05], pick_yaw=0.5, place_yaw=-1.0)
     lab = encode(action, spec)
     back = decode(lab["rc"], lab["yaw_bin"], lab["z"], lab["roll_bin"], lab["pitch_bin"], lab["gripper"], spec)
+    turn = wrap_angle(back[0].euler[2] - action[0].euler[2])  # canonical labels: the action turned as a whole
+    assert min(abs(turn), abs(wrap_angle(turn - np.pi))) <= np.pi / spec.n_rotations + 1e-9  # by 0 or a half turn
+    turn = np.pi * round(turn / np.pi)
     for a, b in zip(action, back):
         assert np.abs(a.position - b.position).max() <= spec.heightmap.pixel_size
-        assert abs(a.euler[2] - b.euler[2]) <= np.pi / spec.n_rotations + 1e-9
+        assert abs(wrap_angle(a.euler[2] + turn - b.euler[2])) <= np.pi / spec.n_rotations + 1e-9
         assert a.gripper == b.gripper and a.approach == b.approach
 
 

@@ -78,6 +78,16 @@ def test_canonical_first_keypoints_are_one_per_class_and_in_the_wrist_range(n):
     assert len(set(canonical_yaw_bin(np.arange(12)[:, None], 8, 12)[:, 0].tolist())) == 3  # an octagon's quarter turns
 
 
+def test_the_turn_that_keeps_every_keypoint_in_the_wrist_range_is_chosen():
+    """12 bins: the wrist's range holds bins 4 (120 deg) to 11 (330 deg). A pick at bin 4 with its
+    place one bin lower leaves the range; the same action turned by a half turn does not, and both
+    get that label."""
+    for action in ([4, 3], [10, 9]):
+        assert canonical_yaw_bin(np.array([action]), 2, 12).tolist() == [[10, 9]]
+    assert canonical_yaw_bin(np.array([[4, 3, 0]]), 2, 12, valid=np.array([[True, True, False]]))[0, :2].tolist() == [10, 9]
+    assert canonical_yaw_bin(np.array([[4, 5]]), 2, 12).tolist() == [[4, 5]]  # in range as it is: the window's
+
+
 def test_a_yaw_equivalent_to_the_label_is_no_error():
     assert circular_bin_error(1, 4, 12, symmetry=4) == 0 and circular_bin_error(1, 4, 12) == 3
     assert circular_bin_error(2, 4, 12, symmetry=4) == 1
@@ -129,5 +139,5 @@ def test_canonical_labels_still_solve_the_task(task, steps):
     else:
         assert [s.reward for s in res.steps] == pytest.approx([(i + 1) / 6 for i in range(steps)])
     for s in res.steps:  # the yaws executed are the canonical ones, inside the wrist's range
-        pick_yaw = np.mod(s.action[0].euler[2], 2 * np.pi)
-        assert WRIST_YAW_RANGE[0] - 1e-6 <= pick_yaw <= WRIST_YAW_RANGE[1] + 1e-6
+        for kp in s.action:
+            assert WRIST_YAW_RANGE[0] - 1e-6 <= np.mod(kp.euler[2], 2 * np.pi) <= WRIST_YAW_RANGE[1] + 1e-6

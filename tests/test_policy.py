@@ -10,7 +10,7 @@ import pytest
 
 from cliport6d.actions import GRIPPER_CLOSED, GRIPPER_OPEN, Keypoint, KeypointSequence, pick_place
 from cliport6d.data.labels import LabelSpec, encode
-from cliport6d.geometry import bin_to_yaw, yaw_to_bin
+from cliport6d.geometry import bin_to_yaw, wrap_angle, yaw_to_bin
 from cliport6d.models.cliport import PredictedKeypoint
 from cliport6d.perception import TopDown
 from cliport6d.policy import ModelPolicy, OraclePolicy, PlanarPrimitive, RandomPolicy
@@ -51,7 +51,10 @@ def test_planar_oracle_labels_execute_like_a_label_perfect_prediction():
     action = pick_place(pick, place, pick_yaw=0.33, place_yaw=1.2)
     env = SimpleNamespace(unwrapped=SimpleNamespace(oracle=lambda: action))
     got = OraclePolicy(SPEC, MODE)(top, "", env)
-    yaws = bin_to_yaw(yaw_to_bin(np.array([kp.euler[2] for kp in action]), SPEC.n_rotations), SPEC.n_rotations)
+    # the labels' yaws: the oracle's bins, the action turned by the half turn that canonical labels take
+    raw = bin_to_yaw(yaw_to_bin(np.array([kp.euler[2] for kp in action]), SPEC.n_rotations), SPEC.n_rotations)
+    yaws = bin_to_yaw(encode(action, SPEC)["yaw_bin"], SPEC.n_rotations)
+    assert np.allclose(wrap_angle(yaws - raw - np.pi), 0.0)
     want = PlanarPrimitive.from_mode(MODE).keypoints(np.array([[11, 6], [41, 21]]), yaws, top.height, SPEC)
     for a, b in zip(got, want):
         assert np.allclose(a.position, b.position) and np.allclose(a.quat, b.quat) and a.gripper == b.gripper

@@ -134,7 +134,8 @@ def collate(samples: Sequence[dict], spec: LabelSpec) -> dict:
     for i, s in enumerate(samples):
         if "yaw_symmetry" in s:
             symmetry[i, : len(s["yaw_symmetry"])] = s["yaw_symmetry"]
-    yaw_bin = canonical_yaw_bin(yaw_to_bin(padded("yaw", np.float64), spec.n_rotations), symmetry, spec.n_rotations)
+    valid = np.arange(k_max)[None] < np.array([len(s["rc"]) for s in samples])[:, None]
+    yaw_bin = canonical_yaw_bin(yaw_to_bin(padded("yaw", np.float64), spec.n_rotations), symmetry, spec.n_rotations, valid)
     return {
         "color": torch.from_numpy(np.stack([s["color"] for s in samples])),
         "height": torch.from_numpy(np.stack([s["height"] for s in samples]).astype(np.float32)),

@@ -51,27 +51,44 @@ class LabelSpec:
         return bin_to_yaw(k, max(self.roll_pitch_bins, 1))
 
 
-def canonical_yaw_bin(yaw_bin: np.ndarray, symmetry: np.ndarray, n_rotations: int) -> np.ndarray:
+def canonical_yaw_bin(yaw_bin: np.ndarray, symmetry: np.ndarray, n_rotations: int,
+                      valid: np.ndarray | None = None) -> np.ndarray:
     """Yaw bins ``(..., K)`` of actions of K keypoints, each action turned as a whole to one
     representative of its equivalent turns: ``symmetry (..., K)`` int, the action's
-    ``yaw_symmetry`` (read from keypoint 0) -> ``(..., K)`` int64 bins.
+    ``yaw_symmetry`` (read from keypoint 0); ``valid (..., K)`` bool, the labelled keypoints
+    (default all; padding is turned along but not looked at) -> ``(..., K)`` int64 bins.
 
-    With symmetry s the equivalent turns are the multiples of ``n / g`` bins, g = gcd(s, n) (a turn
-    of 2 pi / s that is no whole number of bins is no equivalence: a pentagon in 12 bins keeps its
-    label). Every keypoint is turned by the one such multiple that brings keypoint 0 into
-    ``[b0, b0 + n / g)``, b0 the first bin centred inside the wrist's range (``WRIST_YAW_RANGE``), so
-    the first keypoint is a yaw the wrist reaches with a straight move (each such window lies inside
-    the range for g >= 2) and the turns between keypoints stay as they were.
+    With symmetry s the equivalent turns are the multiples of ``p = n / g`` bins, g = gcd(s, n) (a
+    turn of 2 pi / s that is no whole number of bins is no equivalence: a pentagon in 12 bins keeps
+    its label). Of the g turned actions, the label is the first, counting from the one whose
+    keypoint 0 lies in ``[b0, b0 + p)`` (b0 the first bin centred inside the wrist's range,
+    ``WRIST_YAW_RANGE``) in steps of p, whose every labelled keypoint lies inside that range, so the
+    label is one the wrist reaches with straight moves where any turn of it is; if none is, the
+    first. The turns between keypoints stay as they were. The choice depends only on the set of
+    turned actions, so every member of it gets the same label.
     """
     b = np.asarray(yaw_bin, dtype=np.int64)
     s = np.broadcast_to(np.asarray(symmetry, dtype=np.int64), b.shape)
+    ok = np.ones(b.shape, bool) if valid is None else np.broadcast_to(np.asarray(valid, bool), b.shape)
     if b.shape[-1] == 0:
         return b
-    period = n_rotations // np.gcd(np.maximum(s[..., :1], 1), n_rotations)
-    b0 = int(np.ceil(WRIST_YAW_RANGE[0] / (2 * np.pi / n_rotations) - 1e-9))
+    width = 2 * np.pi / n_rotations
+    b0 = int(np.ceil(WRIST_YAW_RANGE[0] / width - 1e-9))
+    b1 = int(np.floor(WRIST_YAW_RANGE[1] / width + 1e-9))
+    g = np.gcd(np.maximum(s[..., :1], 1), n_rotations)
+    period = n_rotations // g
     first = b[..., :1]
-    shift = np.where(period < n_rotations, b0 + (first - b0) % period - first, 0)
-    return ((b + shift) % n_rotations).astype(np.int64)
+    base = np.where(g > 1, b0 + (first - b0) % period - first, 0)
+    chosen = np.zeros_like(base)
+    found = g <= 1
+    for j in range(int(g.max())):
+        shift = base + j * period
+        turned = (b + shift) % n_rotations
+        fits = np.all(((turned >= b0) & (turned <= b1)) | ~ok, axis=-1, keepdims=True) & (j < g)
+        chosen = np.where(~found & fits, shift, chosen)
+        found |= fits
+    chosen = np.where(found, chosen, base)
+    return ((b + chosen) % n_rotations).astype(np.int64)
 
 
 def encode(action: KeypointSequence, spec: LabelSpec) -> dict[str, np.ndarray]:

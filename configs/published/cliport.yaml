@@ -1,5 +1,5 @@
 # CLIPort's published scores (mean %, 100 evaluation episodes per cell) by demonstration count,
-# as Shridhar et al. (2021), CLIPort, Appendix D gives them (docs/reference: the result tables);
+# as Shridhar et al. (2021), CLIPort, Appendix D gives them;
 # the task names are this project's (CLIPort's packing-*-google-objects-* are packing-*-objects-*,
 # packing-unseen-shapes is packing-shapes). scripts/report.py --published shows them beside ours.
 # Their cells average 100 evaluation episodes, ours 50 test episodes. CLIPort's multi-task model was

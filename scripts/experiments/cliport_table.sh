@@ -27,12 +27,14 @@ source "$HERE/common.sh"
 MODE="${MODE:-planar_cpu}"
 MULTI="${MULTI-cliport-planar-seen}"; UNSEEN="${UNSEEN-cliport-planar-unseen}"
 N_VAL="${N_VAL:-20}"; N_TEST="${N_TEST:-50}"
-export DATA="$OUT/data" N_VAL N_TEST
+export DEMO_DIR="$OUT/data" N_VAL N_TEST
+DATA="$DEMO_DIR"
 # the task names of a name, a group or a Hydra list ([a,b])
 group() { $PY -c "import sys; from cliport6d.task import expand_tasks; print(' '.join(expand_tasks([t.strip() for t in sys.argv[1].strip('[]').split(',')])))" "$1"; }
 MULTI_TASKS=""; UNSEEN_TASKS=""
 if [ -n "$MULTI" ]; then MULTI_TASKS="$(group "$MULTI")"; fi
-if [ -n "$UNSEEN" ]; then UNSEEN_TASKS="$(group "$UNSEEN")"; fi
+# the unseen columns are the multi-task model's: without it, none
+if [ -n "$UNSEEN" ] && [ -n "$MULTI_TASKS" ]; then UNSEEN_TASKS="$(group "$UNSEEN")"; fi
 SINGLE="${SINGLE-$MULTI_TASKS}"
 read -r -a SIM <<< "${SIM_ARGS:-}"
 

@@ -8,7 +8,7 @@
 # 6-DoF ones; CHECKPOINTS (default 5) checkpoints are saved and validated; BEST_BY=success tests the
 # checkpoint with the best val success rate instead of the best val score (eval.py best_by=).
 # SIM_ARGS (e.g. "camera.width=64 camera.height=64") go to demos.py and eval.py.
-# DATA (default OUT/data) is where the demos are made and read (experiments may share one).
+# DEMO_DIR (default OUT/data) is where the demos are made and read (experiments may share one).
 # Re-running the same command resumes: demos, training (resume=true) and evaluations
 # (skip_done=true; a killed one from its journal) continue where they stopped.
 #   ./scripts/experiments/policy.sh TASK MODE OUT [STEPS] [N_DEMOS] [train.py overrides ...]
@@ -24,7 +24,7 @@ EVERY=$(( STEPS / ${CHECKPOINTS:-5} ))
 N_VAL="${N_VAL:-20}"; N_TEST="${N_TEST:-50}"
 read -r -a SIM <<< "${SIM_ARGS:-}"
 RUN="$OUT/run-n$N"
-DATA="${DATA:-$OUT/data}"
+DATA="${DEMO_DIR:-$OUT/data}"
 COMMON=(task="$TASK" mode="$MODE")
 mkdir -p "$OUT"
 $PY scripts/demos.py "${COMMON[@]}" split=train n="$N" data_dir="$DATA" workers=2 "${SIM[@]}"

@@ -112,6 +112,5 @@ class StackBlockPyramidSeq(Task):
         picks = [block.euler[2] + n * np.pi / 2 for n in range(4)]
         pick_yaw, place_yaw = choose_grasp(block.position, [(p, place_yaw) for p in picks], others)
         place = self.targets[k] + [0, 0, PLACE_DROP]
-        # Labels: the action turned by a half turn is the same (fingers and cube alike); a quarter
-        # turn would close the fingers along the row of blocks.
-        return pick_place(block.position, place, pick_yaw=pick_yaw, place_yaw=place_yaw, yaw_symmetry=2)
+        # Labels: pick_place's half turn only; a quarter turn would close the fingers along the row.
+        return pick_place(block.position, place, pick_yaw=pick_yaw, place_yaw=place_yaw)

@@ -172,5 +172,4 @@ class TowersOfHanoiSeq(Task):
         # close across the stand (away from the neighbouring pegs); rings are round, so keep the yaw
         across = self.stand_yaw + np.pi / 2
         pick_yaw, place_yaw = choose_grasp(pick, [(across, across)])
-        # Labels: the fingers are the same across the stand either way round (a half turn).
-        return pick_place(pick, place, pick_yaw=pick_yaw, place_yaw=place_yaw, yaw_symmetry=2)
+        return pick_place(pick, place, pick_yaw=pick_yaw, place_yaw=place_yaw)
