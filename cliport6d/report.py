@@ -15,7 +15,7 @@ import io
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 from cliport6d.io import timing_file, write_text_atomic
 
@@ -142,18 +142,28 @@ def timing_section(table: ResultsTable) -> list[str]:
             *markdown_table(["agent", "column", "episodes", "mean s", "median s", "max s", "threads"], rows)]
 
 
+def _largest_columns(table: ResultsTable, tasks: list[str], has: Callable[[Column], bool]) -> list[Column]:
+    """For each of ``tasks`` with a column that ``has`` a value, the one of its largest demo count."""
+    out = []
+    for t in tasks:
+        cols = [c for c in table.columns if c[0] == t and has(c)]
+        if cols:
+            out.append(max(cols, key=lambda c: c[1] or 0))
+    return out
+
+
+def _of_tasks(text: str, got: int, tasks: list[str]) -> str:
+    return text if got == len(tasks) else f"{text}, {got} of {len(tasks)} tasks"
+
+
 def mean_cell(table: ResultsTable, row: str, tasks: list[str]) -> str:
     """The mean score and success rate of ``row`` over the columns of ``tasks`` (each task's
     largest demo count), with how many of them it has when not all."""
-    got = []
-    for t in tasks:
-        cols = [c for c in table.columns if c[0] == t and (row, c) in table.cells]
-        if cols:
-            got.append(table.cells[(row, max(cols, key=lambda c: c[1] or 0))]["summary"])
+    got = [table.cells[(row, c)]["summary"] for c in _largest_columns(table, tasks, lambda c: (row, c) in table.cells)]
     if not got:
         return "-"
     text = f"{sum(s['mean_score'] for s in got) / len(got):.1f} ({100 * sum(s['success_rate'] for s in got) / len(got):.0f}%)"
-    return text if len(got) == len(tasks) else f"{text}, {len(got)} of {len(tasks)} tasks"
+    return _of_tasks(text, len(got), tasks)
 
 
 def published_rows(table: ResultsTable, published: dict[str, dict[str, dict[int, float]]],
@@ -164,13 +174,8 @@ def published_rows(table: ResultsTable, published: dict[str, dict[str, dict[int,
     for name, tasks in published.items():
         cells = [f"{tasks[t][n]:.1f}" if n in tasks.get(t, {}) else "-" for t, n in table.columns]
         if mean_over:  # as mean_cell: each task's largest demo count among the table's columns
-            got = []
-            for t in mean_over:
-                counts = [n for task, n in table.columns if task == t and n in tasks.get(t, {})]
-                if counts:
-                    got.append(tasks[t][max(counts)])
-            cells.append("-" if not got else f"{sum(got) / len(got):.1f}"
-                         + ("" if len(got) == len(mean_over) else f", {len(got)} of {len(mean_over)} tasks"))
+            got = [tasks[t][n] for t, n in _largest_columns(table, mean_over, lambda c: c[1] in tasks.get(c[0], {}))]
+            cells.append("-" if not got else _of_tasks(f"{sum(got) / len(got):.1f}", len(got), mean_over))
         out.append([f"{name} (theirs)", *cells])
     return out
 

@@ -20,6 +20,18 @@ def mode_config(name: str) -> dict:
         return OmegaConf.to_container(compose("train", overrides=[f"mode={name}"]).mode, resolve=True)
 
 
+def label_sample(action, spec, instruction: str = "", **extra) -> dict:
+    """A training sample of ``action`` (a KeypointSequence) on an empty map of ``spec`` (a
+    LabelSpec): the fields DemoDataset stores, plus ``extra``."""
+    from cliport6d.data.dataset import SAMPLE_LABELS
+    from cliport6d.data.labels import encode
+
+    y = encode(action, spec)
+    h, w = spec.heightmap.shape
+    return {"color": np.zeros((h, w, 3), np.uint8), "height": np.zeros((h, w), np.float32), "valid": np.ones((h, w), bool),
+            "instruction": instruction, **{k: y[k] for k in SAMPLE_LABELS}, **extra}
+
+
 def pytest_configure(config):
     config.addinivalue_line("markers", "faults: the fault suite (tests/test_faults.py, docs/reliability.md): "
                                        "kills, corrupt files, second writers, bad input")

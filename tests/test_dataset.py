@@ -7,22 +7,18 @@ import pytest
 
 from cliport6d.actions import pick_place
 from cliport6d.data.dataset import DemoDataset
-from cliport6d.data.labels import LabelSpec, encode
-from conftest import mode_config
+from cliport6d.data.labels import LabelSpec
+from conftest import label_sample, mode_config
 
 SPEC = LabelSpec.from_config(mode_config("planar_tiny"))
 
 
 def dataset(steps_per_task: dict[str, int]) -> DemoDataset:
     """A dataset of ``steps_per_task`` samples per task on empty maps (no episode files)."""
-    h, w = SPEC.heightmap.shape
-    y = encode(pick_place([-0.1, 0.05, 0.02], [0.0, -0.2, 0.05]), SPEC)
+    action = pick_place([-0.1, 0.05, 0.02], [0.0, -0.2, 0.05])
     d = DemoDataset.__new__(DemoDataset)
     d.spec = SPEC
-    d.samples = [{"task": t, "color": np.zeros((h, w, 3), np.uint8), "height": np.zeros((h, w), np.float32),
-                  "valid": np.ones((h, w), bool), "instruction": f"{t} {i}",
-                  **{k: y[k] for k in ("rc", "yaw", "z", "roll", "pitch", "gripper", "position", "yaw_symmetry")}}
-                 for t, n in steps_per_task.items() for i in range(n)]
+    d.samples = [label_sample(action, SPEC, f"{t} {i}", task=t) for t, n in steps_per_task.items() for i in range(n)]
     return d
 
 

@@ -20,15 +20,7 @@ from cliport6d.sim.cameras import load_rig_config
 from cliport6d.sim.gripper import WRIST_YAW_RANGE
 from cliport6d.sim.robot import Executor
 from cliport6d.task import episode_seed
-from conftest import mode_config
-
-
-def sample(action, spec: LabelSpec) -> dict:
-    """A training sample of ``action`` on an empty map (the fields DemoDataset stores)."""
-    y = encode(action, spec)
-    h, w = spec.heightmap.shape
-    return {"color": np.zeros((h, w, 3), np.uint8), "height": np.zeros((h, w), np.float32), "valid": np.ones((h, w), bool),
-            "instruction": "", **{k: y[k] for k in ("rc", "yaw", "z", "roll", "pitch", "gripper", "position", "yaw_symmetry")}}
+from conftest import label_sample, mode_config
 
 
 @pytest.mark.parametrize("mode_name", ["planar_cpu", "planar", "sixdof_cpu", "planar_tiny"])
@@ -48,7 +40,7 @@ def test_an_action_turned_by_its_symmetry_gets_the_same_target(mode_name):
         a, b, other = action(0.0), action(np.pi / 2), action(bin_width)
         assert encode(a, spec)["yaw_bin"].tolist() == encode(b, spec)["yaw_bin"].tolist()
         assert encode(a, spec)["yaw_bin"][0] != encode(other, spec)["yaw_bin"][0]
-        turned = [augment_sample(sample(x, spec), spec.heightmap, np.random.default_rng(3), max_rotation=np.pi)
+        turned = [augment_sample(label_sample(x, spec), spec.heightmap, np.random.default_rng(3), max_rotation=np.pi)
                   for x in (a, b)]
         assert turned[0]["se2"] == turned[1]["se2"]
         bins = collate(turned, spec)["kp_yaw_bin"]

@@ -29,6 +29,8 @@ from cliport6d.geometry import yaw_to_bin
 
 
 BALANCES = ("tasks", "steps")
+# The labels of an episode step (:func:`cliport6d.data.labels.encode`) a training sample carries.
+SAMPLE_LABELS = ("rc", "yaw", "z", "roll", "pitch", "gripper", "position", "yaw_symmetry")
 
 
 class DatasetError(ValueError):
@@ -58,12 +60,9 @@ class DemoDataset:
             for f in files:
                 ep = read_episode(f, expect_spec=spec)
                 for t, s in enumerate(ep.steps):
-                    k = s.keypoints
                     self.samples.append({
                         "task": task, "episode": f.name, "t": t, "color": s.color, "height": s.height, "valid": s.valid,
-                        "instruction": s.instruction, "rc": k["rc"], "yaw": k["yaw"], "z": k["z"], "roll": k["roll"],
-                        "pitch": k["pitch"], "gripper": k["gripper"], "position": k["position"],
-                        "yaw_symmetry": k["yaw_symmetry"],
+                        "instruction": s.instruction, **{name: s.keypoints[name] for name in SAMPLE_LABELS},
                     })
         if not self.samples:
             raise DatasetError(f"no training steps found for tasks {list(tasks)} in {data_dir}")
@@ -119,22 +118,22 @@ class DemoDataset:
 
 def collate(samples: Sequence[dict], spec: LabelSpec) -> dict:
     """Stack samples into the batch layout of the module docstring."""
-    k_max = max(len(s["rc"]) for s in samples)
+    lengths = np.array([len(s["rc"]) for s in samples])
+    k_max = int(lengths.max())
     b = len(samples)
 
-    def padded(key: str, dtype, width: int | None = None) -> np.ndarray:
-        out = np.zeros((b, k_max) + ((width,) if width else ()), dtype)
+    def padded(key: str, dtype, width: int | None = None, missing: int | None = None) -> np.ndarray:
+        """``key`` of every sample, zero-padded; with ``missing``, samples without ``key`` (and the
+        padding) hold that value."""
+        out = np.full((b, k_max) + ((width,) if width else ()), 0 if missing is None else missing, dtype)
         for i, s in enumerate(samples):
-            out[i, : len(s[key])] = s[key]
+            if missing is None or key in s:
+                out[i, : len(s[key])] = s[key]
         return out
 
     rp = spec.roll_pitch_to_bin
-    # samples made without the field have no symmetry; padding keeps each row's (read from keypoint 0)
-    symmetry = np.ones((b, k_max), np.int64)
-    for i, s in enumerate(samples):
-        if "yaw_symmetry" in s:
-            symmetry[i, : len(s["yaw_symmetry"])] = s["yaw_symmetry"]
-    valid = np.arange(k_max)[None] < np.array([len(s["rc"]) for s in samples])[:, None]
+    symmetry = padded("yaw_symmetry", np.int64, missing=1)  # samples made without the field: no symmetry
+    valid = np.arange(k_max)[None] < lengths[:, None]
     yaw_bin = canonical_yaw_bin(yaw_to_bin(padded("yaw", np.float64), spec.n_rotations), symmetry, spec.n_rotations, valid)
     return {
         "color": torch.from_numpy(np.stack([s["color"] for s in samples])),
@@ -147,5 +146,5 @@ def collate(samples: Sequence[dict], spec: LabelSpec) -> dict:
         "kp_roll_bin": torch.from_numpy(rp(padded("roll", np.float64))),
         "kp_pitch_bin": torch.from_numpy(rp(padded("pitch", np.float64))),
         "kp_gripper": torch.from_numpy(padded("gripper", np.float32)),
-        "n_keypoints": torch.tensor([len(s["rc"]) for s in samples], dtype=torch.int64),
+        "n_keypoints": torch.from_numpy(lengths.astype(np.int64)),
     }

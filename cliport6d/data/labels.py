@@ -79,7 +79,7 @@ def canonical_yaw_bin(yaw_bin: np.ndarray, symmetry: np.ndarray, n_rotations: in
     period = n_rotations // g
     first = b[..., :1]
     base = np.where(g > 1, b0 + (first - b0) % period - first, 0)
-    chosen = np.zeros_like(base)
+    chosen = base  # where no turn keeps every keypoint in range
     found = g <= 1
     for j in range(int(g.max())):
         shift = base + j * period
@@ -87,7 +87,6 @@ def canonical_yaw_bin(yaw_bin: np.ndarray, symmetry: np.ndarray, n_rotations: in
         fits = np.all(((turned >= b0) & (turned <= b1)) | ~ok, axis=-1, keepdims=True) & (j < g)
         chosen = np.where(~found & fits, shift, chosen)
         found |= fits
-    chosen = np.where(found, chosen, base)
     return ((b + chosen) % n_rotations).astype(np.int64)
 
 
