@@ -950,3 +950,100 @@ def test_fast_step_follows_the_exact_loss_curve(variant):
     assert np.max(np.abs(fast_curve - exact_curve)[1:] / exact_curve[1:]) < 0.15
     for curve in (exact_curve, fast_curve):
         assert curve[-3:].mean() < 0.8 * curve[0]
+
+
+# ------------------------------------------------------------------------------------------------
+# Pick yaw from turned crops
+# ------------------------------------------------------------------------------------------------
+def _scene_turned(rgbd: torch.Tensor, rc: tuple[int, int], quarter_turns: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``rgbd (1, 4, S, S)`` and a cell turned about the map centre by ``quarter_turns`` world
+    quarter turns with the augmentation's own transform (exact on a square map of odd side)."""
+    from cliport6d.data.augment import SE2
+
+    t = SE2(quarter_turns * np.pi / 2, (0.0, 0.0))
+    img = rgbd[0].permute(1, 2, 0).numpy()
+    color = np.round(img[..., :3] * 255).astype(np.uint8)
+    color, height, _ = t.apply_maps(color, img[..., 3].copy(), np.ones(img.shape[:2], bool))
+    out = torch.cat([torch.from_numpy(color).float().permute(2, 0, 1) / 255, torch.from_numpy(height)[None]])[None]
+    return out, torch.from_numpy(t.apply_rc(np.array([rc]), img.shape[:2]))
+
+
+@pytest.mark.parametrize("quarter_turns", [1, 2, 3])
+def test_rotated_yaw_scores_turn_with_the_scene(quarter_turns):
+    """A world turn of the scene by q quarter turns shifts RotatedYaw's scores by q * R / 4 bins,
+    the direction in which augmentation turns the yaw labels (yaw += theta)."""
+    from cliport6d.models.attention import RotatedYaw
+
+    torch.manual_seed(0)
+    head = RotatedYaw(n_rotations=8, size=9, z_range=0.3).eval()
+    g = torch.Generator().manual_seed(1)
+    rgbd = torch.cat([torch.randint(0, 256, (1, 3, 33, 33), generator=g).float() / 255,
+                      torch.rand(1, 1, 33, 33, generator=g) * 0.1], 1)
+    rgbd[:, :3] = torch.round(rgbd[:, :3] * 255) / 255
+    rc = (20, 11)
+    with torch.no_grad():
+        before = head(rgbd, torch.tensor([0]), torch.tensor([rc]))
+        turned, rc_turned = _scene_turned(rgbd, rc, quarter_turns)
+        after = head(turned, torch.tensor([0]), rc_turned)
+    assert not torch.allclose(before, before.roll(1, -1))  # the scores do depend on the turn
+    torch.testing.assert_close(after, before.roll(2 * quarter_turns, -1), atol=1e-4, rtol=1e-4)
+
+
+def test_rotated_yaw_learns_an_objects_turn_from_few_examples():
+    """Trained on bars at a few yaws, RotatedYaw's argmax finds the yaw bin (mod a half turn) of
+    bars at yaws it was not trained on, well above chance (1 / 4 of the half turn's bins)."""
+    import cv2
+
+    from cliport6d.models.attention import RotatedYaw
+
+    n_rot, side = 8, 25
+
+    def bars(yaws: np.ndarray) -> torch.Tensor:
+        maps = np.zeros((len(yaws), side, side), np.float32)
+        for i, y in enumerate(yaws):
+            box = cv2.boxPoints(((side // 2, side // 2), (11, 3), np.degrees(y)))
+            cv2.fillPoly(maps[i], [np.round(box).astype(np.int32)], 0.04)
+        return torch.cat([torch.full((len(yaws), 3, side, side), 0.5), torch.from_numpy(maps)[:, None]], 1)
+
+    torch.manual_seed(0)
+    head = RotatedYaw(n_rotations=n_rot, size=15, z_range=0.3)
+    opt = torch.optim.Adam(head.parameters(), lr=3e-3)
+    bin_w = 2 * np.pi / n_rot
+    train_yaws = np.array([0.0, 1.0]) * bin_w  # two of the four bins of a half turn
+    x = bars(train_yaws)
+    centre = torch.full((len(train_yaws), 2), side // 2)
+    label = torch.as_tensor(np.round(train_yaws / bin_w).astype(np.int64))
+    for _ in range(60):
+        opt.zero_grad()
+        logits = head(x, torch.arange(len(x)), centre)
+        # a bar is the same turned by half a turn: both bins count as the label
+        loss = -torch.logsumexp(logits.log_softmax(-1).gather(1, torch.stack([label, label + n_rot // 2], 1)), -1).mean()
+        loss.backward()
+        opt.step()
+    test_yaws = np.arange(n_rot // 2) * bin_w + np.pi  # every bin of the other half turn
+    with torch.no_grad():
+        pred = head(bars(test_yaws), torch.arange(len(test_yaws)), torch.full((len(test_yaws), 2), side // 2)).argmax(-1)
+    hits = (pred.numpy() % (n_rot // 2)) == np.arange(n_rot // 2)
+    assert hits.all()
+
+
+def test_pick_yaw_crop_config_and_training(base_cfg):
+    """heads.pick_yaw_crop: checked (odd, >= 3, with pick_yaw), trains RotatedYaw through the
+    model's loss, decodes, and 0 (a config or checkpoint without the key) builds no such part."""
+    cfg = small(model_yaml("transporter_lang_cpu"))
+    for bad in (4, 1, True):
+        with pytest.raises(ModelConfigError, match="pick_yaw_crop"):
+            build_model(dict(cfg, heads=dict(cfg["heads"], pick_yaw_crop=bad)), PLANAR)
+    with pytest.raises(ModelConfigError, match="with heads.pick_yaw on"):
+        build_model(dict(cfg, heads=dict(cfg["heads"], pick_yaw=False, pick_yaw_crop=9)), PLANAR)
+    old = {**cfg, "heads": {k: v for k, v in cfg["heads"].items() if k != "pick_yaw_crop"}}
+    assert build_model(old, PLANAR).decoder.attention.rotated_yaw is None
+    model = build_model(dict(cfg, heads=dict(cfg["heads"], pick_yaw_crop=9)), PLANAR)
+    head = model.decoder.attention.rotated_yaw
+    batch = make_batch(model, 2, 2)
+    total, terms = model.loss(batch)
+    total.backward()
+    assert torch.isfinite(terms["pick_yaw"]) and head.net[0].weight.grad.abs().sum() > 0
+    with torch.no_grad():
+        keypoints = model.act(batch["color"], batch["height"], batch["instruction"])
+    assert [len(k) for k in keypoints] == [2, 2]

@@ -30,7 +30,7 @@ import torch.nn as nn
 
 from cliport6d.geometry import HeightmapSpec, Pose, bin_to_yaw
 from cliport6d.models import config as config_mod
-from cliport6d.models.attention import Attention
+from cliport6d.models.attention import Attention, RotatedYaw
 from cliport6d.models.blocks import recast_saved_weights
 from cliport6d.models.config import Settings
 from cliport6d.models.decoder import KeypointDecoder, Scene, Step
@@ -123,13 +123,20 @@ class CLIPort6D(nn.Module):
         roles = int(cfg["fusion"]["language_roles"])
         lang_dim = self.language.dim * (1 + roles) if self.language is not None else None
         z_range = self.spec.z_range
+        crop = int(cfg["heads"]["pick_yaw_crop"])
+        rotated_yaw = None
+        if n_yaw and crop:
+            with torch.random.fork_rng(devices=[]):  # its own seed: the other parts draw as without it
+                torch.manual_seed(seed + 2)
+                rotated_yaw = RotatedYaw(self.n_rotations, crop, z_range)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed + 1)
 
             def net(out_dim: int, fusion: str) -> StreamNet:
                 return StreamNet(streams, out_dim, cfg, z_range, vis, lang_dim, fusion)
 
-            attention = Attention(net(Attention.out_channels(n_yaw, feat), cfg["fusion"]["attention"]), n_yaw, feat)
+            attention = Attention(net(Attention.out_channels(n_yaw, feat), cfg["fusion"]["attention"]), n_yaw, feat,
+                                  rotated_yaw)
             transport = Transport(net(kd + feat, cfg["fusion"]["transport"]), net(kd + feat, cfg["fusion"]["transport"]),
                                   self.n_rotations, cfg["crop_size"], kd, cfg["transport"]["query_rotation"],
                                   cfg["transport"]["correlation"], cfg["transport"]["query_microbatch"])

@@ -49,7 +49,7 @@ _SECTIONS = {
     "loss_weights": set(LOSS_TERMS),
 }
 # Keys added after checkpoints were written -> the value that builds the model those checkpoints hold.
-LATER_KEYS = {"fusion": {"language_input": 0, "language_roles": 0}}
+LATER_KEYS = {"fusion": {"language_input": 0, "language_roles": 0}, "heads": {"pick_yaw_crop": 0}}
 
 
 def with_later_keys(model_cfg: Mapping[str, Any]) -> dict:
@@ -233,6 +233,10 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     h = m["heads"]
     heads = {"pick_yaw": bool(h["pick_yaw"]), "z": sixdof and bool(h["z"]), "roll_pitch": sixdof and bool(h["roll_pitch"]),
              "gripper": sixdof and bool(h["gripper"]), "stop": sixdof and bool(h["stop"])}
+    crop = h["pick_yaw_crop"]
+    if crop != 0 and (isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0 or not heads["pick_yaw"]):
+        raise ModelConfigError(f"model.heads.pick_yaw_crop = {crop!r}: 0 (off) or an odd crop side >= 3 cells, "
+                               "with heads.pick_yaw on")
     bins = _from_mode(h["roll_pitch_bins"], mode.get("roll_pitch_bins"), "model.heads.roll_pitch_bins", "mode.roll_pitch_bins")
     if heads["roll_pitch"]:
         _positive_int(bins, "roll_pitch_bins (mode or model.heads)")

@@ -124,7 +124,7 @@ class KeypointDecoder(nn.Module):
         att, att_yaw, att_feats = self.attention(scene.rgbd, scene.clip, scene.lang)
         batch = torch.arange(b, device=device)
         r0, c0 = rc[:, 0, 0], rc[:, 0, 1]
-        pick_yaw = att_yaw[batch, :, r0, c0] if att_yaw is not None else None
+        pick_yaw = self.attention.yaw_at(att_yaw, scene.rgbd, batch, rc[:, 0]) if att_yaw is not None else None
 
         valid = torch.arange(k, device=device)[None] < n_keypoints[:, None]
         tb, tk = valid[:, 1:].nonzero(as_tuple=True)
@@ -163,7 +163,7 @@ class KeypointDecoder(nn.Module):
         probs = att.flatten(1).softmax(-1)
         r, c = _unravel(probs.argmax(-1), (h, w))
         rc = torch.stack([r, c], 1)
-        yaw = att_yaw[batch, :, r, c].argmax(-1) if att_yaw is not None else torch.zeros_like(r)
+        yaw = self.attention.yaw_at(att_yaw, rgbd, batch, rc).argmax(-1) if att_yaw is not None else torch.zeros_like(r)
         heads = {}
         if self.heads is not None:
             heads = self.heads(*self._head_inputs(att_feats, batch, rc, height, None, None), torch.zeros_like(r), yaw, scene.lang)

@@ -40,6 +40,7 @@ transport:
   query_microbatch: null     # training: the query network on at most this many crops at a time, recomputed in backward (exact; less memory, slower)
 heads:
   pick_yaw: true             # keypoint-0 yaw bins from the attention map (a parallel gripper needs it)
+  pick_yaw_crop: 0           # odd side in cells: add RotatedYaw's scores of the pick's crop turned by each bin (0: off)
   z: true                    # 6-DoF only: height regression
   z_from: height             # height: an offset from the heightmap at the cell | table: metres above z_min
   roll_pitch: true           # 6-DoF only: roll and pitch bins
