@@ -1,0 +1,16 @@
+- task=stack-block-pyramid-seq-seen-colors
+- mode=planar_cpu
+- data_dir=/work/runs/s1224b/pyramid/data
+- n_demos=100
+- n_val_demos=20
+- run_dir=/work/runs/s1224b/pyramid-rotyaw/run-n100
+- resume=true
+- model=transporter_lang_cpu
+- recipe=cpu_b16
+- steps=4400
+- save_every=1100
+- val_every=1100
+- train_minutes=30
+- threads=2
+- model.fusion.language_roles=4
+- model.heads.pick_yaw_crop=25
