@@ -1,0 +1,13 @@
+- task=put-blocks-in-bowls-seen-colors
+- model=transporter_lang_cpu
+- recipe=cpu_b16
+- n_demos=60
+- n_val_demos=10
+- steps=500
+- save_every=250
+- val_every=250
+- train_minutes=6
+- threads=2
+- data_dir=outputs/quickstart/data
+- run_dir=outputs/quickstart/run
+- mode=planar_cpu

@@ -1,0 +1,17 @@
+- task=stack-block-pyramid-seq-seen-colors
+- mode=planar_cpu
+- data_dir=/work/runs/s1224b/pyramid/data
+- n_demos=100
+- n_val_demos=20
+- run_dir=/work/runs/s1224b/pyramid-exact/run-n100
+- resume=true
+- model=transporter_lang_cpu
+- recipe=cpu_b16
+- steps=4000
+- save_every=1000
+- val_every=1000
+- train_minutes=30
+- threads=2
+- model.fusion.language_roles=4
+- model.heads.pick_yaw_crop=25
+- model.transport.query_rotation=input
