@@ -125,7 +125,7 @@ class CLIPort6D(nn.Module):
         z_range = self.spec.z_range
         crop = int(cfg["heads"]["pick_yaw_crop"])
         rotated_yaw = None
-        if n_yaw and crop:
+        if crop:  # config.resolve allows it only with heads.pick_yaw on
             with torch.random.fork_rng(devices=[]):  # its own seed: the other parts draw as without it
                 torch.manual_seed(seed + 2)
                 rotated_yaw = RotatedYaw(self.n_rotations, crop, z_range)
