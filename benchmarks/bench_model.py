@@ -140,8 +140,9 @@ def synthetic_batch(model, b: int, seed: int = 0) -> dict:
             "kp_rc": rc, "kp_yaw_bin": torch.randint(0, model.n_rotations, (b, 2), generator=g)}
 
 
-def loop_transport_logits(model, scene, index, pivots) -> torch.Tensor:
-    """Baseline transport: each rotation separately through the query net and its own conv2d."""
+def loop_transport_logits(model, scene, index, pivots, pivot_yaws) -> torch.Tensor:
+    """Baseline transport: each rotation separately through the query net and its own conv2d;
+    ``pivot_yaws (N,)`` bins turn the crops into the fingers' frame where the model's transport does."""
     from cliport6d.models.transport import rotated_crops
 
     tr = model.decoder.transport
@@ -150,7 +151,8 @@ def loop_transport_logits(model, scene, index, pivots) -> torch.Tensor:
     src = scene.rgbd[index]
     out = []
     for r in range(tr.n_rotations):
-        crop = rotated_crops(src, pivots, tr.angles[r:r + 1], h)[:, 0]
+        angle = tr.angles[r:r + 1] - (tr.angles[pivot_yaws][:, None] if tr.absolute else 0.0)
+        crop = rotated_crops(src, pivots, angle, h)[:, 0]
         q = tr.query_net(crop, scene.clip_fn(crop[:, :3]), scene.lang[index])[:, :kd].float().contiguous()
         logits = [F.conv2d(F.pad(key[i:i + 1, :kd], (h // 2, h - 1 - h // 2, h // 2, h - 1 - h // 2)), q[n:n + 1])
                   for n, i in enumerate(index.tolist())]
@@ -175,14 +177,14 @@ def timed_step(model, batch: dict, opt: torch.optim.Optimizer, loop: bool) -> di
         F.cross_entropy(att_yaw[idx, :, rc[:, 0, 0], rc[:, 0, 1]], yaw[:, 0])
     loss_a.backward()
     t2 = time.perf_counter()
-    rel = (yaw[:, 1] - yaw[:, 0]) % model.n_rotations
+    rot = dec.rotation_index(yaw[:, 1], yaw[:, 0])
     with model._autocast():
         if loop:
-            logits, _ = loop_transport_logits(model, scene, idx, rc[:, 0])
+            logits, _ = loop_transport_logits(model, scene, idx, rc[:, 0], yaw[:, 0])
         else:
             key = dec.transport.key(scene.rgbd, scene.clip, scene.lang).float()
-            _, logits = dec._transport(scene, key, idx, rc[:, 0], torch.ones_like(idx))
-    loss_t = F.cross_entropy(logits.flatten(1), (rel * h + rc[:, 1, 0]) * w + rc[:, 1, 1])
+            _, logits = dec._transport(scene, key, idx, rc[:, 0], yaw[:, 0], torch.ones_like(idx))
+    loss_t = F.cross_entropy(logits.flatten(1), (rot * h + rc[:, 1, 0]) * w + rc[:, 1, 1])
     loss_t.backward()
     t3 = time.perf_counter()
     opt.step()
@@ -210,7 +212,8 @@ def approximation_cost(model_cfg: dict, mode_cfg: dict, changes: dict) -> dict:
                 att = m.decoder.attention(scene.rgbd, scene.clip, scene.lang)[0].float()
                 key = m.decoder.transport.key(scene.rgbd, scene.clip, scene.lang).float()
                 index = torch.zeros(1, dtype=torch.long)
-                _, vol = m.decoder._transport(scene, key, index, batch["kp_rc"][:, 0], torch.ones_like(index))
+                _, vol = m.decoder._transport(scene, key, index, batch["kp_rc"][:, 0], batch["kp_yaw_bin"][:, 0],
+                                              torch.ones_like(index))
             out.append((att, vol))
         (ae, ve), (aa, va) = out
         errors.append(float((va - ve).norm() / ve.norm()))

@@ -133,14 +133,17 @@ def perfect(labels: dict, spec: LabelSpec, heads: dict) -> list[PredictedKeypoin
     return out
 
 
-def one_hot_maps(labels: dict, spec: LabelSpec) -> tuple[np.ndarray, list[np.ndarray]]:
+def one_hot_maps(labels: dict, spec: LabelSpec, absolute: bool = False) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The labels as one-hot heatmaps; the volumes' rotation axis is the yaw change from keypoint
+    k - 1, or the yaw itself with ``absolute`` (a gripper-frame transport)."""
     h, w = spec.heightmap.shape
     att = np.zeros((h, w))
     att[tuple(labels["rc"][0])] = 1
     vols = []
     for k in range(1, len(labels["rc"])):
         v = np.zeros((spec.n_rotations, h, w))
-        v[(labels["yaw_bin"][k] - labels["yaw_bin"][k - 1]) % spec.n_rotations, labels["rc"][k][0], labels["rc"][k][1]] = 1
+        rot = labels["yaw_bin"][k] if absolute else (labels["yaw_bin"][k] - labels["yaw_bin"][k - 1]) % spec.n_rotations
+        v[rot, labels["rc"][k][0], labels["rc"][k][1]] = 1
         vols.append(v)
     return att, vols
 
@@ -168,8 +171,9 @@ TRUE = ("cell_exact", "within_1", "within_2", "yaw_exact", "rot_exact", "roll_ex
 # ---- pure comparisons ---------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("absolute", [False, True])
 @pytest.mark.parametrize("mode_name, heads, n", [("sixdof_tiny", SIXDOF_HEADS, 4), ("planar_tiny", PLANAR_HEADS, 2)])
-def test_a_prediction_equal_to_the_labels_has_zero_errors(mode_name, heads, n):
+def test_a_prediction_equal_to_the_labels_has_zero_errors(mode_name, heads, n, absolute):
     spec = LabelSpec.from_config(mode_dict(mode_name))
     seq = random_sequence(np.random.default_rng(3), spec, n)
     y = encode(seq, spec)
@@ -177,8 +181,8 @@ def test_a_prediction_equal_to_the_labels_has_zero_errors(mode_name, heads, n):
         "color": np.zeros(spec.heightmap.shape + (3,), np.uint8), "height": np.zeros(spec.heightmap.shape, np.float32),
         "instruction": ""}
     labels = dg.step_labels(sample, spec)
-    att, vols = one_hot_maps(labels, spec)
-    recs = dg.compare_step(perfect(labels, spec, heads), labels, spec, heads, att, vols)
+    att, vols = one_hot_maps(labels, spec, absolute)
+    recs = dg.compare_step(perfect(labels, spec, heads), labels, spec, heads, att, vols, absolute_rotation=absolute)
     assert [r["k"] for r in recs] == list(range(n)) and all(r["labelled"] and r["predicted"] for r in recs)
     for r in recs:
         for f in ZERO:

@@ -1047,3 +1047,107 @@ def test_pick_yaw_crop_config_and_training(base_cfg):
     with torch.no_grad():
         keypoints = model.act(batch["color"], batch["height"], batch["instruction"])
     assert [len(k) for k in keypoints] == [2, 2]
+
+
+# ------------------------------------------------------------------------------------------------
+# The transport's query in the gripper's frame
+# ------------------------------------------------------------------------------------------------
+SQUARE = {"heightmap": {"bounds": [[0.0, 33 * 0.015625], [0.0, 33 * 0.015625], [0.0, 0.3]], "pixel_size": 0.015625},
+          "sixdof": False, "max_keypoints": 2, "n_rotations": 8, "roll_pitch_bins": 1}  # 33 x 33
+
+
+def _framed(cfg: dict, frame: str, rotation: str) -> dict:
+    """``cfg`` in fp32 with the transport's query frame and rotation set."""
+    return dict(cfg, precision="fp32", transport=dict(cfg["transport"], query_frame=frame, query_rotation=rotation))
+
+
+def test_gripper_frame_with_rotated_inputs_is_the_world_volume_indexed_by_yaw():
+    """With the query network on every rotated crop, the gripper frame changes only the rotation
+    axis: its index r is the keypoint's yaw, so volume[r] is the world frame's at change r - p."""
+    cfg = small(model_yaml("transporter_lang_cpu"))
+    world = build_model(_framed(cfg, "world", "input"), PLANAR)
+    gripper = build_model(_framed(cfg, "gripper", "input"), PLANAR)
+    gripper.load_state_dict(world.state_dict())
+    assert not world.decoder.transport.absolute and gripper.decoder.transport.absolute
+    batch = make_batch(world, 2, 2, seed=5)
+    pivot_yaw = torch.tensor([3, 6])
+    vols = []
+    for m in (world, gripper):
+        m.eval()
+        with torch.no_grad():
+            scene = m.encode(batch["color"], batch["height"], batch["instruction"])
+            key = m.decoder.transport.key(scene.rgbd, scene.clip, scene.lang).float()
+            index = torch.arange(2)
+            vols.append(m.decoder._transport(scene, key, index, batch["kp_rc"][:, 0], pivot_yaw, torch.ones_like(index))[1])
+    r = torch.arange(8)
+    for i, p in enumerate(pivot_yaw.tolist()):
+        torch.testing.assert_close(vols[1][i], vols[0][i][(r - p) % 8], atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("rotation", ["features", "input"])
+@pytest.mark.parametrize("quarter_turns", [1, 3])
+def test_gripper_frame_query_sees_the_object_as_the_fingers_hold_it(quarter_turns, rotation):
+    """Turning the scene and the pick's yaw together leaves the query network's input and its
+    kernels unchanged (it sees the held object in the fingers' frame); in the world frame they turn
+    with the scene."""
+    cfg = small(model_yaml("transporter_lang_cpu"))
+    g = torch.Generator().manual_seed(2)
+    rgbd = torch.cat([torch.randint(0, 256, (1, 3, 33, 33), generator=g).float() / 255,
+                      torch.rand(1, 1, 33, 33, generator=g) * 0.1], 1)
+    rgbd[:, :3] = torch.round(rgbd[:, :3] * 255) / 255
+    rc, yaw = (19, 13), 1
+    turned, rc_turned = _scene_turned(rgbd, rc, quarter_turns)
+    for frame in ("gripper", "world"):
+        model = build_model(_framed(cfg, frame, rotation), SQUARE).eval()
+        seen, kernels = [], []
+        hook = model.decoder.transport.query_net.register_forward_hook(lambda m, i, o: seen.append(i[0].clone()))
+        with torch.no_grad():
+            for maps, cell, bin_ in ((rgbd, torch.tensor([rc]), yaw), (turned, rc_turned, yaw + 2 * quarter_turns)):
+                color = torch.round(maps[:, :3] * 255).to(torch.uint8).permute(0, 2, 3, 1)
+                scene = model.encode(color, maps[:, 3], ["put the red block on the stand"])
+                q = model.decoder.transport.queries(scene.rgbd, torch.tensor([0]), cell, torch.tensor([bin_]), scene.lang,
+                                                    scene.clip_fn)
+                kernels.append(q.kernels)
+        hook.remove()
+        same = torch.allclose(seen[0], seen[1], atol=1e-4)
+        assert same == (frame == "gripper"), frame
+        assert torch.allclose(kernels[0], kernels[1], atol=1e-4) == (frame == "gripper"), frame
+
+
+def test_gripper_frame_trains_on_the_yaw_and_decodes_it():
+    """The transport's target rotation is the place's yaw bin (world frame: the change from the
+    pick's), its query turned by the labelled pick yaw in training and by the predicted one when
+    decoding, which reads the place's yaw off the volume's rotation axis; the option needs the
+    pick's yaw, and configs and checkpoints without the key build the world frame."""
+    cfg = small(model_yaml("transporter_lang_cpu"))
+    batch = make_batch(build_model(cfg, PLANAR), 3, 2, seed=7)
+    yaw, rc = batch["kp_yaw_bin"], batch["kp_rc"]
+    for frame, want in (("world", (yaw[:, 1] - yaw[:, 0]) % 8), ("gripper", yaw[:, 1])):
+        model = build_model(_framed(cfg, frame, "features"), PLANAR)
+        h, w = model.spec.shape
+        scene = model.encode(batch["color"], batch["height"], batch["instruction"])
+        out = model.decoder.teacher_forced(scene, rc, yaw, batch["n_keypoints"])
+        assert torch.equal(out.transport_target // (h * w), want), frame
+    total, terms = model.loss(batch)
+    total.backward()
+    assert torch.isfinite(terms["transport"])
+    index, step = torch.arange(3), torch.ones(3, dtype=torch.long)
+    with torch.no_grad():
+        key = model.decoder.transport.key(scene.rgbd, scene.clip, scene.lang).float()
+        at_label = model.decoder._transport(scene, key, index, rc[:, 0], yaw[:, 0], step)[1]
+        torch.testing.assert_close(out.transport.detach(), at_label.flatten(1))
+        pred = model.predict(batch["color"], batch["height"], batch["instruction"])
+        model.eval()
+        picks = torch.tensor([[k[0].row, k[0].col] for k in pred.keypoints])
+        pick_yaw = torch.tensor([k[0].yaw_bin for k in pred.keypoints])
+        at_pred = model.decoder._transport(scene, key, index, picks, pick_yaw, step)[1].flatten(1).softmax(-1)
+    assert (pick_yaw != 0).any()  # the decode turns some crop
+    torch.testing.assert_close(pred.transport[0].flatten(1).float(), at_pred)
+    for i, keypoints in enumerate(pred.keypoints):
+        assert keypoints[1].yaw_bin == int(pred.transport[0][i].flatten().argmax()) // (h * w)
+    with pytest.raises(ModelConfigError, match="needs heads.pick_yaw"):
+        build_model(dict(_framed(cfg, "gripper", "features"), heads=dict(cfg["heads"], pick_yaw=False)), PLANAR)
+    with pytest.raises(ModelConfigError, match="query_frame"):
+        build_model(_framed(cfg, "tool", "features"), PLANAR)
+    old = {**cfg, "transport": {k: v for k, v in cfg["transport"].items() if k != "query_frame"}}
+    assert not build_model(old, PLANAR).decoder.transport.absolute

@@ -158,12 +158,14 @@ def compare_keypoint(est: KeypointEstimate | None, labels: Mapping[str, np.ndarr
 
 def compare_step(preds: Sequence[PredictedKeypoint], labels: Mapping[str, np.ndarray], spec: LabelSpec,
                  heads: Mapping[str, bool], attention: np.ndarray | None = None,
-                 transport: Sequence[np.ndarray] | None = None) -> list[dict]:
+                 transport: Sequence[np.ndarray] | None = None, absolute_rotation: bool = False) -> list[dict]:
     """Per-keypoint comparison of a greedy prediction with one step's labels.
 
     ``preds``: the decoded keypoints; ``labels``: :func:`step_labels`; ``heads``: the model's
     ``settings.heads`` (which quantities it predicts); ``attention (H, W)`` and ``transport``
-    (one ``(R, H, W)`` per predicted later keypoint) the probabilities behind them (optional).
+    (one ``(R, H, W)`` per predicted later keypoint) the probabilities behind them (optional);
+    ``absolute_rotation``: the volumes' rotation axis is the keypoint's yaw bin (a gripper-frame
+    transport, ``Transport.absolute``), not the change from keypoint ``k - 1``.
     Returns one dict per index ``k < max(len(preds), n_labelled)``; fields are None where the
     quantity is not predicted by this model, not labelled, or (for errors) not predicted at ``k``.
     """
@@ -199,7 +201,7 @@ def compare_step(preds: Sequence[PredictedKeypoint], labels: Mapping[str, np.nda
         rec |= compare_keypoint(est, labels, k, spec, measured(heads, k, yaw=heads.get("pick_yaw", True)))
         # The labelled entry's probability in the heatmap the prediction came from. For k > 0 the
         # greedy volume is conditioned on the *predicted* keypoint k - 1; its rotation axis is the
-        # change from there, and the labelled entry is taken at the labelled rotation change.
+        # change from there (or the yaw itself), and the labelled entry is taken at the labelled one.
         rec |= _none_fields("heatmap_prob", "heatmap_rank", "heatmap_top1", "heatmap_cell_prob", "heatmap_cell_rank")
         cell = (int(lab_rc[0]), int(lab_rc[1]))
         inside = in_grid(lab_rc, spec.heightmap.shape)
@@ -209,7 +211,8 @@ def compare_step(preds: Sequence[PredictedKeypoint], labels: Mapping[str, np.nda
         elif k > 0 and transport is not None and inside:
             if p is not None and k - 1 < len(transport):
                 vol = transport[k - 1]
-                rec |= rank_fields("heatmap_", vol, (rec["label"]["rot_bin"], *cell))
+                axis = rec["label"]["yaw_bin"] if absolute_rotation else rec["label"]["rot_bin"]
+                rec |= rank_fields("heatmap_", vol, (axis, *cell))
                 cprob, crank = rank_of(vol.sum(0), cell)
                 rec |= {"heatmap_cell_prob": cprob, "heatmap_cell_rank": crank}
             else:

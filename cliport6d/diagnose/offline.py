@@ -57,8 +57,12 @@ def teacher_forced_step(model, batch: Mapping[str, Any]) -> list[dict] | None:
         else:
             probs = trans[k - 1]
             rot, r, c = (int(v) for v in np.unravel_index(int(probs.argmax()), probs.shape))
-            yaw_bin = int((yaw[k - 1] + rot) % n_rot)  # the labelled predecessor's yaw turned by the prediction
-            index = (label_rot_bin(labels, k, n_rot), int(rc[k, 0]), int(rc[k, 1]))
+            if model.decoder.transport.absolute:  # the rotation axis is the yaw itself
+                yaw_bin, axis = rot, int(yaw[k])
+                rot = int((rot - yaw[k - 1]) % n_rot)  # the change from the labelled predecessor
+            else:  # the labelled predecessor's yaw turned by the prediction
+                yaw_bin, axis = int((yaw[k - 1] + rot) % n_rot), label_rot_bin(labels, k, n_rot)
+            index = (axis, int(rc[k, 0]), int(rc[k, 1]))
         i = row_of.get(k)
         on = heads if i is not None else {}  # no head row for k: its heads' fields stay None
         est = KeypointEstimate(
@@ -179,7 +183,7 @@ def diagnose_offline(model, data: DemoDataset, seeds: Mapping[tuple[str, str], i
         preds = pred.keypoints[0]
         att = pred.attention[0].float().cpu().numpy()
         trans = [v[0].float().cpu().numpy() for v in pred.transport]
-        kps = compare_step(preds, labels, spec, heads, att, trans)
+        kps = compare_step(preds, labels, spec, heads, att, trans, model.decoder.transport.absolute)
         tf_ok = None
         if teacher_forced:
             tf = teacher_forced_step(model, batch)

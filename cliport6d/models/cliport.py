@@ -139,7 +139,8 @@ class CLIPort6D(nn.Module):
                                   rotated_yaw)
             transport = Transport(net(kd + feat, cfg["fusion"]["transport"]), net(kd + feat, cfg["fusion"]["transport"]),
                                   self.n_rotations, cfg["crop_size"], kd, cfg["transport"]["query_rotation"],
-                                  cfg["transport"]["correlation"], cfg["transport"]["query_microbatch"])
+                                  cfg["transport"]["correlation"], cfg["transport"]["query_microbatch"],
+                                  cfg["transport"]["query_frame"])
             pose_heads = (
                 PoseHeads(feat, cfg["heads"]["hidden"], self.max_keypoints, self.n_rotations, z_range, heads["z"],
                           settings.roll_pitch_bins, heads["gripper"], heads["stop"], lang_dim, cfg["heads"]["z_from"])

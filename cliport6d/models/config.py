@@ -27,7 +27,7 @@ from cliport6d.models.errors import ModelConfigError
 from cliport6d.models.combine import LANGUAGE_FUSIONS, MAP_FUSIONS
 from cliport6d.models.heads import Z_FROM
 from cliport6d.models.streams import SEMANTIC, SPATIAL, STREAMS
-from cliport6d.models.transport import CORRELATIONS, QUERY_ROTATIONS
+from cliport6d.models.transport import CORRELATIONS, QUERY_FRAMES, QUERY_ROTATIONS
 
 PRECISIONS = ("fp32", "bf16", "auto")  # auto: bf16 where it is native (native_bf16)
 LOSS_TERMS = ("attention", "pick_yaw", "transport", "z", "roll", "pitch", "gripper", "stop")
@@ -49,7 +49,8 @@ _SECTIONS = {
     "loss_weights": set(LOSS_TERMS),
 }
 # Keys added after checkpoints were written -> the value that builds the model those checkpoints hold.
-LATER_KEYS = {"fusion": {"language_input": 0, "language_roles": 0}, "heads": {"pick_yaw_crop": 0}}
+LATER_KEYS = {"fusion": {"language_input": 0, "language_roles": 0}, "heads": {"pick_yaw_crop": 0},
+              "transport": {"query_frame": "world"}}
 
 
 def with_later_keys(model_cfg: Mapping[str, Any]) -> dict:
@@ -183,6 +184,7 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     _choice(m["fusion"]["transport"], MAP_FUSIONS, "model.fusion.transport")
     _choice(m["transport"]["correlation"], CORRELATIONS, "model.transport.correlation")
     _choice(m["transport"]["query_rotation"], QUERY_ROTATIONS, "model.transport.query_rotation")
+    _choice(m["transport"]["query_frame"], QUERY_FRAMES, "model.transport.query_frame")
     if SEMANTIC in streams:
         _choice(m["semantic"]["backbone"], VISUAL_BACKBONES, "model.semantic.backbone")
     if "language" in m:  # required with the semantic stream; without it the sentence enters the spatial decoder
@@ -237,6 +239,9 @@ def resolve(model_cfg: Any, mode_cfg: Any) -> Settings:
     if crop != 0 and (isinstance(crop, bool) or not isinstance(crop, int) or crop < 3 or crop % 2 == 0 or not heads["pick_yaw"]):
         raise ModelConfigError(f"model.heads.pick_yaw_crop = {crop!r}: 0 (off) or an odd crop side >= 3 cells, "
                                "with heads.pick_yaw on")
+    if m["transport"]["query_frame"] == "gripper" and not heads["pick_yaw"]:
+        raise ModelConfigError("model.transport.query_frame = 'gripper' turns the query crop by the pick's yaw; "
+                               "it needs heads.pick_yaw on (without it the pick has no yaw: use 'world')")
     bins = _from_mode(h["roll_pitch_bins"], mode.get("roll_pitch_bins"), "model.heads.roll_pitch_bins", "mode.roll_pitch_bins")
     if heads["roll_pitch"]:
         _positive_int(bins, "roll_pitch_bins (mode or model.heads)")

@@ -2,8 +2,9 @@
 
 Keypoint 0 comes from the attention heatmap (its yaw from the per-cell yaw logits when
 ``pick_yaw``); keypoint ``k > 0`` from the transport volume with the query crop taken at keypoint
-``k - 1``. The transport's rotation index is the yaw *change* from keypoint ``k - 1`` (Transporter's
-relative place rotation), so absolute yaw bins are ``yaw[k] = (yaw[k - 1] + r) mod n_rotations``.
+``k - 1``. The transport's rotation index ``r`` is, with its world-frame query (Transporter's), the yaw
+*change* from keypoint ``k - 1``: ``yaw[k] = (yaw[k - 1] + r) mod n_rotations``; with the
+gripper-frame query (``transport.query_frame``) it is ``yaw[k]`` itself.
 The step context is a learned per-keypoint-index FiLM of the query channels (so two steps from the
 same crop can differ) and a per-index embedding in the heads. Planar mode is this decoder with
 exactly two keypoints and no pose heads.
@@ -96,10 +97,20 @@ class KeypointDecoder(nn.Module):
 
     # -- shared pieces -------------------------------------------------------------------------
     def _transport(self, scene: Scene, key: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor,
-                   step: torch.Tensor) -> tuple[Queries, torch.Tensor]:
-        """Queries at ``pivots`` and their ``(N, R, H, W)`` logits."""
-        queries = self.transport.queries(scene.rgbd, index, pivots, scene.lang, scene.clip_fn)
+                   pivot_yaws: torch.Tensor, step: torch.Tensor) -> tuple[Queries, torch.Tensor]:
+        """Queries at ``pivots (N, 2)`` with yaw bins ``pivot_yaws (N,)`` and their ``(N, R, H, W)`` logits."""
+        queries = self.transport.queries(scene.rgbd, index, pivots, pivot_yaws, scene.lang, scene.clip_fn)
         return queries, self.transport(key, queries, index, self.film(step))
+
+    def rotation_index(self, yaw_bin: torch.Tensor, prev_yaw_bin: torch.Tensor) -> torch.Tensor:
+        """The transport rotation index ``(N,)`` of keypoints of yaw bins ``yaw_bin (N,)`` after keypoints of
+        ``prev_yaw_bin (N,)``."""
+        return yaw_bin if self.transport.absolute else (yaw_bin - prev_yaw_bin) % self.n_rotations
+
+    def yaw_of(self, rot: torch.Tensor, prev_yaw_bin: torch.Tensor) -> torch.Tensor:
+        """The yaw bins ``(N,)`` of transport rotation indices ``rot (N,)`` after keypoints of
+        ``prev_yaw_bin (N,)`` (inverse of :meth:`rotation_index`)."""
+        return rot if self.transport.absolute else (prev_yaw_bin + rot) % self.n_rotations
 
     def _head_inputs(self, local_map: torch.Tensor, index: torch.Tensor, rc: torch.Tensor, height_map: torch.Tensor,
                      queries: Queries | None, rot: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -129,21 +140,21 @@ class KeypointDecoder(nn.Module):
         valid = torch.arange(k, device=device)[None] < n_keypoints[:, None]
         tb, tk = valid[:, 1:].nonzero(as_tuple=True)
         tk = tk + 1
-        rel = (yaw_bin[tb, tk] - yaw_bin[tb, tk - 1]) % self.n_rotations
+        rot = self.rotation_index(yaw_bin[tb, tk], yaw_bin[tb, tk - 1])
         transport = att.new_zeros(0, self.n_rotations * h * w)
         queries = key = None
         if len(tb):
             key = self.transport.key(scene.rgbd, scene.clip, scene.lang).float()
-            queries, logits = self._transport(scene, key, tb, rc[tb, tk - 1], tk)
+            queries, logits = self._transport(scene, key, tb, rc[tb, tk - 1], yaw_bin[tb, tk - 1], tk)
             transport = logits.flatten(1)
-        target = (rel * h + rc[tb, tk, 0]) * w + rc[tb, tk, 1]
+        target = (rot * h + rc[tb, tk, 0]) * w + rc[tb, tk, 1]
         out = TeacherForced(att.flatten(1), r0 * w + c0, pick_yaw, transport, target,
                             torch.cat([torch.stack([batch, torch.zeros_like(batch)], 1), torch.stack([tb, tk], 1)]))
         if self.heads is not None:
             height = scene.rgbd[:, 3]
             parts = [self._head_inputs(att_feats, batch, rc[:, 0], height, None, None)]
             if len(tb):
-                parts.append(self._head_inputs(key[:, self.transport.kernel_dim:], tb, rc[tb, tk], height, queries, rel))
+                parts.append(self._head_inputs(key[:, self.transport.kernel_dim:], tb, rc[tb, tk], height, queries, rot))
             local, context, hgt = (torch.cat(p) for p in zip(*parts))
             idx = out.head_index
             lang = None if scene.lang is None else scene.lang[idx[:, 0]]
@@ -180,11 +191,11 @@ class KeypointDecoder(nn.Module):
             if key is None:
                 key = self.transport.key(rgbd, scene.clip, scene.lang).float()
             step = torch.full_like(index, k)
-            queries, logits = self._transport(scene, key, index, prev_rc[index], step)
+            queries, logits = self._transport(scene, key, index, prev_rc[index], prev_yaw[index], step)
             probs = logits.flatten(1).softmax(-1)
             rot, r, c = _unravel(probs.argmax(-1), (self.n_rotations, h, w))
             rc = torch.stack([r, c], 1)
-            yaw = (prev_yaw[index] + rot) % self.n_rotations
+            yaw = self.yaw_of(rot, prev_yaw[index])
             heads = {}
             if self.heads is not None:
                 local, context, hgt = self._head_inputs(key[:, self.transport.kernel_dim:], index, rc, height, queries, rot)

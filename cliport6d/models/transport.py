@@ -23,6 +23,16 @@ one micro-batch's are alive instead of all ``n_rotations`` crops'; it costs one 
 each rotated RGB-D crop) or ``features`` (an approximation: the query network runs once on a wider
 unrotated crop and its output features are rotated; ~n_rotations times cheaper, but the network is
 not rotation-equivariant, so the rotated kernels differ from those of rotated inputs).
+
+``query_frame`` chooses the crop's frame: ``world`` (Transporter's: the crop as the map shows it;
+rotation index ``r`` is the yaw *change* from the pivot keypoint) or ``gripper`` (the crop turned
+by minus the pivot keypoint's yaw, so the query network sees the held object as the fingers hold
+it; rotation index ``r`` is then the keypoint's own yaw bin). Transporter's suction pick has no yaw,
+so its world-frame crop is the gripper's frame; with a parallel gripper's pick yaw the world frame
+hides which of an object's symmetric turns was grasped, and with it the turn the place needs
+(a cube grasped at either quarter turn looks the same in the crop, yet the two need place turns a
+quarter turn apart). With ``features`` the query network then sees every crop in the fingers'
+frame and can fix features to their axis, which rotated crops (``input``) cannot.
 """
 
 from __future__ import annotations
@@ -41,6 +51,7 @@ from cliport6d.models.streams import ClipFeatures, StreamNet
 
 CORRELATIONS = ("fft", "unfold", "conv")
 QUERY_ROTATIONS = ("input", "features")
+QUERY_FRAMES = ("world", "gripper")
 UNFOLD_CHUNK_BYTES = 128 * 2**20  # working-set bound per row chunk of the unfold correlation
 FFT_CHUNK_BYTES = 4 * 2**20  # spectra of one chunk of queries in the fft correlation
 
@@ -51,16 +62,17 @@ def rotation_angles(n_rotations: int, device: torch.device | str = "cpu") -> tor
 
 
 def rotated_crops(img: torch.Tensor, centers: torch.Tensor, angles: torch.Tensor, size: int) -> torch.Tensor:
-    """Square crops of ``img (N, C, H, W)`` around ``centers (N, 2)`` (row, col) cells, one per angle.
+    """Square crops of ``img (N, C, H, W)`` around ``centers (N, 2)`` (row, col) cells, one per angle
+    of ``angles`` (R,) (shared) or (N, R) (per crop).
 
     Returns ``(N, R, C, size, size)``; crop pixel ``(size // 2, size // 2)`` is the centre cell, and
-    crop ``r`` samples ``centre + R(-angles[r]) @ (dcol, drow)`` bilinearly, zeros outside the map.
+    crop ``r`` samples ``centre + R(-angles[..., r]) @ (dcol, drow)`` bilinearly, zeros outside the map.
     """
     n, c, h, w = img.shape
-    r = angles.shape[0]
+    r = angles.shape[-1]
     off = torch.arange(size, device=img.device, dtype=torch.float32) - size // 2
     dy, dx = torch.meshgrid(off, off, indexing="ij")  # (size, size): row and column offsets
-    cos, sin = angles.cos()[:, None, None], angles.sin()[:, None, None]
+    cos, sin = angles.cos()[..., None, None], angles.sin()[..., None, None]
     src_dx = cos * dx + sin * dy  # R(-theta) @ (dx, dy)
     src_dy = -sin * dx + cos * dy
     centers = centers.to(torch.float32)
@@ -213,16 +225,21 @@ class Transport(nn.Module):
     """
 
     def __init__(self, key_net: StreamNet, query_net: StreamNet, n_rotations: int, crop_size: int,
-                 kernel_dim: int, query_rotation: str, correlation: str, query_microbatch: int | None = None) -> None:
+                 kernel_dim: int, query_rotation: str, correlation: str, query_microbatch: int | None = None,
+                 query_frame: str = "world") -> None:
         super().__init__()
         if query_rotation not in QUERY_ROTATIONS:
             raise ValueError(f"unknown query_rotation {query_rotation!r}; expected one of {QUERY_ROTATIONS}")
+        if query_frame not in QUERY_FRAMES:
+            raise ValueError(f"unknown query_frame {query_frame!r}; expected one of {QUERY_FRAMES}")
         if correlation not in CORRELATIONS:
             raise ValueError(f"unknown correlation {correlation!r}; expected one of {CORRELATIONS}")
         self.key_net, self.query_net = key_net, query_net
         self.n_rotations, self.crop_size, self.kernel_dim = n_rotations, crop_size, kernel_dim
         self.query_rotation, self.correlation = query_rotation, correlation
         self.query_microbatch = query_microbatch
+        # the rotation index is the keypoint's yaw bin (gripper frame), not the change from the pivot's
+        self.absolute = query_frame == "gripper"
         # batch statistics depend on which crops are in the batch: sharing repeats would change them
         self.share_repeats = not any(isinstance(m, nn.modules.batchnorm._BatchNorm) for m in query_net.modules())
         self.register_buffer("angles", rotation_angles(n_rotations), persistent=False)
@@ -231,36 +248,42 @@ class Transport(nn.Module):
         """``(B, 4, H, W)`` -> key features ``(B, kernel_dim + head_dim, H, W)``."""
         return self.key_net(rgbd, clip, lang)
 
-    def queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
-                clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
-        """Query kernels and head context for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col).
+    def queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, yaws: torch.Tensor,
+                lang: torch.Tensor | None, clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
+        """Query kernels and head context for crops of sample ``index (N,)`` at ``pivots (N, 2)`` (row, col),
+        the pivot keypoints' yaw bins ``yaws (N,)`` (read in the gripper frame only).
 
         The query network sees only the crop and the sample's sentence, so queries repeated in
-        ``(index, pivot)`` are computed once and shared (6-DoF demos revisit cells: a grasp and the
-        lift above it are two keypoints at one cell, whose successors both crop there).
+        ``(index, pivot)`` (and yaw, in the gripper frame) are computed once and shared (6-DoF demos
+        revisit cells: a grasp and the lift above it are two keypoints at one cell, whose successors
+        both crop there).
         """
+        if not self.absolute:  # the world frame's crop does not depend on the yaw
+            yaws = torch.zeros_like(index)
         if self.share_repeats:
-            pairs = torch.cat([index[:, None].to(pivots.dtype), pivots], dim=1)  # (N, 3)
+            pairs = torch.cat([index[:, None].to(pivots.dtype), pivots, yaws[:, None].to(pivots.dtype)], dim=1)  # (N, 4)
             unique, inverse = torch.unique(pairs, dim=0, return_inverse=True)
             if len(unique) < len(pairs):
-                q = self._compute_queries(rgbd, unique[:, 0].long(), unique[:, 1:], lang, clip_fn)
+                q = self._compute_queries(rgbd, unique[:, 0].long(), unique[:, 1:3], unique[:, 3].long(), lang, clip_fn)
                 return Queries(q.kernels[inverse], q.context[inverse])
-        return self._compute_queries(rgbd, index, pivots, lang, clip_fn)
+        return self._compute_queries(rgbd, index, pivots, yaws, lang, clip_fn)
 
-    def _compute_queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, lang: torch.Tensor | None,
-                        clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
+    def _compute_queries(self, rgbd: torch.Tensor, index: torch.Tensor, pivots: torch.Tensor, yaws: torch.Tensor,
+                         lang: torch.Tensor | None, clip_fn: Callable[[torch.Tensor], ClipFeatures | None]) -> Queries:
         src = rgbd[index]
         lang = None if lang is None else lang[index]
         kd = self.kernel_dim
+        # the crop turned by minus the pivot's yaw: the held object as the fingers see it
+        frame = -self.angles[yaws][:, None] if self.absolute else self.angles.new_zeros(1)  # (N, 1) or (1,)
         if self.query_rotation == "input":
-            crops = rotated_crops(src, pivots, self.angles, self.crop_size)  # (N, R, 4, h, w)
+            crops = rotated_crops(src, pivots, self.angles + frame, self.crop_size)  # (N, R, 4, h, w)
             flat = crops.flatten(0, 1)
             flat_lang = None if lang is None else lang.repeat_interleave(self.n_rotations, dim=0)
             out = self._query_net(flat, clip_fn(flat[:, :3]), flat_lang)
             out = out.reshape(crops.shape[0], self.n_rotations, *out.shape[1:])
             return Queries(out[:, :, :kd], out[:, :, kd:].float().mean((-2, -1)))
         side = wide_crop_size(self.crop_size)
-        wide = rotated_crops(src, pivots, torch.zeros_like(self.angles[:1]), side)[:, 0]  # (N, 4, s, s), unrotated
+        wide = rotated_crops(src, pivots, frame, side)[:, 0]  # (N, 4, s, s), unrotated in its frame
         feats = self._query_net(wide, clip_fn(wide[:, :3]), lang).float()
         centre = torch.full((feats.shape[0], 2), float(side // 2), device=feats.device)
         # Only the correlated channels need every rotation; the head context is pooled over the

@@ -24,6 +24,7 @@ transport:
   correlation: fft           # fft | unfold | conv (CLIPort's F.conv2d; slow backward)
   query_rotation: input      # input (exact, CLIPort) | features (APPROXIMATION: rotate query features)
   query_microbatch: null     # training: the query network on at most this many crops at a time, recomputed in backward (exact; less memory, slower)
+  query_frame: world         # world (Transporter: rotation = yaw change) | gripper (crop turned by the pick's yaw; rotation = the place's yaw)
 heads:
   pick_yaw: true             # keypoint-0 yaw bins from the attention map (a parallel gripper needs it)
   pick_yaw_crop: 0           # odd side in cells: add RotatedYaw's scores of the pick's crop turned by each bin (0: off)
