@@ -56,6 +56,8 @@ DEFAULT_VARIANTS = [
     ("transporter_lang_cpu B=8 exact", "transporter_lang_cpu", 8, EXACT, ("planar_cpu",)),
     ("transporter_lang_cpu B=8 bf16", "transporter_lang_cpu", 8, {"precision": "bf16"}, ("planar_cpu",)),
     ("transporter_lang_cpu B=16", "transporter_lang_cpu", 16, {}, ("planar_cpu",)),
+    ("transporter_lang_cpu B=16 gripper frame", "transporter_lang_cpu", 16, {"transport__query_frame": "gripper"},
+     ("planar_cpu",)),
     ("transporter_lang_cpu_sixdof B=8", "transporter_lang_cpu_sixdof", 8, {}, ("sixdof_cpu",)),
     ("transporter_lang_cpu_sixdof B=8 fp32", "transporter_lang_cpu_sixdof", 8, {"precision": "fp32"}, ("sixdof_cpu",)),
     ("transporter_lang_cpu_sixdof B=8 bf16", "transporter_lang_cpu_sixdof", 8, {"precision": "bf16"}, ("sixdof_cpu",)),
