@@ -23,12 +23,13 @@ TASK=put-blocks-in-bowls-seen-colors
 MODE=(mode=planar_cpu)
 
 stage scene $PY scripts/show_obs.py task=$TASK out_dir="$OUT/scene" seed=0 camera.width=320 camera.height=240
-stage demos $PY scripts/demos.py task=$TASK split=train n=60 data_dir="$OUT/data" workers=2 "${MODE[@]}"
+stage demos $PY scripts/demos.py task=$TASK split=train n=100 data_dir="$OUT/data" workers=2 "${MODE[@]}"
 stage demos $PY scripts/demos.py task=$TASK split=val n=10 data_dir="$OUT/data" workers=2 "${MODE[@]}"
-# The CPU model at batch 16 (docs/models.md): 1000 steps take 6 minutes where a step takes 0.36 s
-# (bench_train's reference row near 0.3 s); train_minutes stops a slower machine's run earlier.
-stage training $PY scripts/train.py task=$TASK model=transporter_lang_cpu recipe=cpu_b16 n_demos=60 n_val_demos=10 \
-    steps=1000 save_every=500 val_every=500 train_minutes=7 threads=2 \
+# The CPU model at batch 16 (docs/models.md) on 100 demos: 800 steps take 5 minutes where a step
+# takes 0.36 s (bench_train's reference row near 0.3 s) and 7 where it takes 0.54 s (0.39 s);
+# train_minutes stops a slower machine's run earlier, near the schedule's end.
+stage training $PY scripts/train.py task=$TASK model=transporter_lang_cpu recipe=cpu_b16 n_demos=100 n_val_demos=10 \
+    steps=800 save_every=400 val_every=400 train_minutes=7 threads=2 \
     data_dir="$OUT/data" run_dir="$OUT/run" "${MODE[@]}"
 EVAL=(task=$TASK run_dir="$OUT/run" threads=2 "${MODE[@]}")
 stage validation $PY scripts/eval.py split=val checkpoint=all n_episodes=10 "${EVAL[@]}"
