@@ -1151,3 +1151,26 @@ def test_gripper_frame_trains_on_the_yaw_and_decodes_it():
         build_model(_framed(cfg, "tool", "features"), PLANAR)
     old = {**cfg, "transport": {k: v for k, v in cfg["transport"].items() if k != "query_frame"}}
     assert not build_model(old, PLANAR).decoder.transport.absolute
+
+
+def test_gripper_frame_sixdof_chains_each_keypoints_yaw():
+    """In 6-DoF mode every later keypoint's query is turned by its predecessor's yaw: the
+    teacher-forced volumes are those of queries at the labelled predecessors, and decoding runs."""
+    cfg = small(model_yaml("transporter_lang_cpu_sixdof"))
+    model = build_model(_framed(cfg, "gripper", "features"), SIXDOF)
+    batch = make_batch(model, 2, 4, seed=9)
+    rc, yaw = batch["kp_rc"], batch["kp_yaw_bin"]
+    total, terms = model.loss(batch)
+    total.backward()
+    assert torch.isfinite(terms["transport"])
+    with torch.no_grad():
+        scene = model.encode(batch["color"], batch["height"], batch["instruction"])
+        out = model.decoder.teacher_forced(scene, rc, yaw, batch["n_keypoints"])
+        key = model.decoder.transport.key(scene.rgbd, scene.clip, scene.lang).float()
+        index = torch.tensor([0, 0, 0, 1, 1, 1])
+        k = torch.tensor([1, 2, 3, 1, 2, 3])
+        want = model.decoder._transport(scene, key, index, rc[index, k - 1], yaw[index, k - 1], k)[1]
+        torch.testing.assert_close(out.transport, want.flatten(1))
+        assert torch.equal(out.transport_target // (model.spec.shape[0] * model.spec.shape[1]), yaw[index, k])
+        keypoints = model.act(batch["color"], batch["height"], batch["instruction"])
+    assert all(1 <= len(seq) <= 4 for seq in keypoints)
