@@ -151,8 +151,7 @@ def loop_transport_logits(model, scene, index, pivots, pivot_yaws) -> torch.Tens
     src = scene.rgbd[index]
     out = []
     for r in range(tr.n_rotations):
-        angle = tr.angles[r:r + 1] - (tr.angles[pivot_yaws][:, None] if tr.absolute else 0.0)
-        crop = rotated_crops(src, pivots, angle, h)[:, 0]
+        crop = rotated_crops(src, pivots, tr.angles[r:r + 1] + tr.frame(pivot_yaws), h)[:, 0]
         q = tr.query_net(crop, scene.clip_fn(crop[:, :3]), scene.lang[index])[:, :kd].float().contiguous()
         logits = [F.conv2d(F.pad(key[i:i + 1, :kd], (h // 2, h - 1 - h // 2, h // 2, h - 1 - h // 2)), q[n:n + 1])
                   for n, i in enumerate(index.tolist())]

@@ -13,7 +13,7 @@ from tqdm import tqdm
 from cliport6d.data.dataset import DemoDataset, collate
 from cliport6d.data.labels import LabelSpec
 from cliport6d.diagnose.compare import (KeypointEstimate, batch_labels, compare_keypoint, compare_step, in_grid,
-                                        label_rot_bin, measured, rank_fields, sequence_fields)
+                                        measured, rank_fields, sequence_fields)
 
 
 def teacher_forced_step(model, batch: Mapping[str, Any]) -> list[dict] | None:
@@ -56,13 +56,11 @@ def teacher_forced_step(model, batch: Mapping[str, Any]) -> list[dict] | None:
             probs, index = att, (int(rc[0, 0]), int(rc[0, 1]))
         else:
             probs = trans[k - 1]
-            rot, r, c = (int(v) for v in np.unravel_index(int(probs.argmax()), probs.shape))
-            if model.decoder.transport.absolute:  # the rotation axis is the yaw itself
-                yaw_bin, axis = rot, int(yaw[k])
-                rot = int((rot - yaw[k - 1]) % n_rot)  # the change from the labelled predecessor
-            else:  # the labelled predecessor's yaw turned by the prediction
-                yaw_bin, axis = int((yaw[k - 1] + rot) % n_rot), label_rot_bin(labels, k, n_rot)
-            index = (axis, int(rc[k, 0]), int(rc[k, 1]))
+            axis, r, c = (int(v) for v in np.unravel_index(int(probs.argmax()), probs.shape))
+            prev = int(yaw[k - 1])  # the labelled predecessor, whose crop the volume came from
+            yaw_bin = int(model.decoder.yaw_of(axis, prev))
+            rot = (yaw_bin - prev) % n_rot  # the change from it, whichever the volume's rotation axis
+            index = (int(model.decoder.rotation_index(int(yaw[k]), prev)), int(rc[k, 0]), int(rc[k, 1]))
         i = row_of.get(k)
         on = heads if i is not None else {}  # no head row for k: its heads' fields stay None
         est = KeypointEstimate(

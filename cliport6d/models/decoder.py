@@ -102,14 +102,14 @@ class KeypointDecoder(nn.Module):
         queries = self.transport.queries(scene.rgbd, index, pivots, pivot_yaws, scene.lang, scene.clip_fn)
         return queries, self.transport(key, queries, index, self.film(step))
 
-    def rotation_index(self, yaw_bin: torch.Tensor, prev_yaw_bin: torch.Tensor) -> torch.Tensor:
+    def rotation_index(self, yaw_bin: torch.Tensor | int, prev_yaw_bin: torch.Tensor | int) -> torch.Tensor | int:
         """The transport rotation index ``(N,)`` of keypoints of yaw bins ``yaw_bin (N,)`` after keypoints of
-        ``prev_yaw_bin (N,)``."""
+        ``prev_yaw_bin (N,)`` (or of one keypoint, as ints)."""
         return yaw_bin if self.transport.absolute else (yaw_bin - prev_yaw_bin) % self.n_rotations
 
-    def yaw_of(self, rot: torch.Tensor, prev_yaw_bin: torch.Tensor) -> torch.Tensor:
+    def yaw_of(self, rot: torch.Tensor | int, prev_yaw_bin: torch.Tensor | int) -> torch.Tensor | int:
         """The yaw bins ``(N,)`` of transport rotation indices ``rot (N,)`` after keypoints of
-        ``prev_yaw_bin (N,)`` (inverse of :meth:`rotation_index`)."""
+        ``prev_yaw_bin (N,)`` (or of one keypoint, as ints; inverse of :meth:`rotation_index`)."""
         return rot if self.transport.absolute else (prev_yaw_bin + rot) % self.n_rotations
 
     def _head_inputs(self, local_map: torch.Tensor, index: torch.Tensor, rc: torch.Tensor, height_map: torch.Tensor,

@@ -29,10 +29,10 @@ rotation index ``r`` is the yaw *change* from the pivot keypoint) or ``gripper``
 by minus the pivot keypoint's yaw, so the query network sees the held object as the fingers hold
 it; rotation index ``r`` is then the keypoint's own yaw bin). Transporter's suction pick has no yaw,
 so its world-frame crop is the gripper's frame; with a parallel gripper's pick yaw the world frame
-hides which of an object's symmetric turns was grasped, and with it the turn the place needs
-(a cube grasped at either quarter turn looks the same in the crop, yet the two need place turns a
-quarter turn apart). With ``features`` the query network then sees every crop in the fingers'
-frame and can fix features to their axis, which rotated crops (``input``) cannot.
+makes the transport's target a difference of two rounded yaws, round(place) - round(pick), where
+a correlation reads the rounded turn between object and target (docs/models.md). With
+``features`` the query network then sees every crop in the fingers' frame and can fix features to
+their axis, which rotated crops (``input``) cannot.
 """
 
 from __future__ import annotations
@@ -244,6 +244,11 @@ class Transport(nn.Module):
         self.share_repeats = not any(isinstance(m, nn.modules.batchnorm._BatchNorm) for m in query_net.modules())
         self.register_buffer("angles", rotation_angles(n_rotations), persistent=False)
 
+    def frame(self, yaws: torch.Tensor) -> torch.Tensor:
+        """The query crop's turn for pivots of yaw bins ``yaws (N,)``: ``(N, 1)`` minus their yaws in the
+        gripper frame (the held object as the fingers see it), ``(1,)`` zero in the world frame."""
+        return -self.angles[yaws][:, None] if self.absolute else self.angles.new_zeros(1)
+
     def key(self, rgbd: torch.Tensor, clip: ClipFeatures | None, lang: torch.Tensor | None) -> torch.Tensor:
         """``(B, 4, H, W)`` -> key features ``(B, kernel_dim + head_dim, H, W)``."""
         return self.key_net(rgbd, clip, lang)
@@ -273,8 +278,7 @@ class Transport(nn.Module):
         src = rgbd[index]
         lang = None if lang is None else lang[index]
         kd = self.kernel_dim
-        # the crop turned by minus the pivot's yaw: the held object as the fingers see it
-        frame = -self.angles[yaws][:, None] if self.absolute else self.angles.new_zeros(1)  # (N, 1) or (1,)
+        frame = self.frame(yaws)
         if self.query_rotation == "input":
             crops = rotated_crops(src, pivots, self.angles + frame, self.crop_size)  # (N, R, 4, h, w)
             flat = crops.flatten(0, 1)
