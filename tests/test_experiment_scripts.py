@@ -14,7 +14,9 @@ def _sixdof_table(out: Path) -> subprocess.CompletedProcess:
     env = {**os.environ, "TASKS": "pick-cube-color-seen-colors open-drawer", "MODE": "sixdof_tiny", "MODEL": "tiny",
            "N_VAL": "1", "N_TEST": "1", "CHECKPOINTS": "1", "TRAIN_MINUTES": "10",
            "SIM_ARGS": "camera.width=64 camera.height=64"}
-    p = subprocess.run([str(ROOT / "scripts/experiments/sixdof_table.sh"), str(out), "2", "1", "log_every=1"],
+    # a mode override reaches the demos and evaluations too (a checkpoint refuses another mode)
+    p = subprocess.run([str(ROOT / "scripts/experiments/sixdof_table.sh"), str(out), "2", "1", "log_every=1",
+                        "mode.n_rotations=4"],
                        env=env, cwd=ROOT, capture_output=True, text=True, timeout=1500)
     assert p.returncode == 0, f"sixdof_table.sh failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}"
     return p
@@ -37,6 +39,7 @@ def test_sixdof_table_makes_the_table_and_resumes(tmp_path):
         results = list((out / task / "run-n1" / "results").glob("*-test-model-*.json"))
         assert len(results) == 1 and json.loads(results[0].read_text())["summary"]["n_episodes"] == 1
         assert (out / task / "run-n1" / "learning_curves.png").is_file()
+        assert "n_rotations: 4" in (out / task / "run-n1" / "config.yaml").read_text()
     written = {p: p.stat().st_mtime_ns for p in [*out.rglob("*.pt"), *out.rglob("*.h5"), *out.rglob("results/*.json")]}
 
     again = _sixdof_table(out)  # everything is done: nothing is trained or evaluated again
@@ -51,7 +54,8 @@ def _cliport_table(out: Path) -> subprocess.CompletedProcess:
            "SINGLE": "put-blocks-in-bowls-seen-colors", "DEMO_COUNTS": "1",
            "MULTI": "[put-blocks-in-bowls-seen-colors,towers-of-hanoi-seq-seen-colors]",
            "UNSEEN": "put-blocks-in-bowls-unseen-colors"}
-    p = subprocess.run([str(ROOT / "scripts/experiments/cliport_table.sh"), str(out), "2", "1", "log_every=1"],
+    p = subprocess.run([str(ROOT / "scripts/experiments/cliport_table.sh"), str(out), "2", "1", "log_every=1",
+                        "mode.n_rotations=4"],
                        env=env, cwd=ROOT, capture_output=True, text=True, timeout=1500)
     assert p.returncode == 0, f"cliport_table.sh failed:\n{p.stdout[-4000:]}\n{p.stderr[-4000:]}"
     return p
@@ -78,6 +82,7 @@ def test_cliport_table_makes_the_table_and_resumes(tmp_path):
     assert sorted(json.loads(f.read_text())["task"] for f in multi) == [
         "put-blocks-in-bowls-seen-colors", "put-blocks-in-bowls-unseen-colors", "towers-of-hanoi-seq-seen-colors"]
     assert "(theirs)" in (out / "index.html").read_text()
+    assert "n_rotations: 4" in (out / "multi" / "run-n1" / "config.yaml").read_text()
     written = {p: p.stat().st_mtime_ns for p in [*out.rglob("*.pt"), *out.rglob("*.h5"), *out.rglob("results/*.json")]}
 
     again = _cliport_table(out)  # everything is done: nothing is trained or evaluated again

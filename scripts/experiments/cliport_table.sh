@@ -37,6 +37,8 @@ if [ -n "$MULTI" ]; then MULTI_TASKS="$(group "$MULTI")"; fi
 if [ -n "$UNSEEN" ] && [ -n "$MULTI_TASKS" ]; then UNSEEN_TASKS="$(group "$UNSEEN")"; fi
 SINGLE="${SINGLE-$MULTI_TASKS}"
 read -r -a SIM <<< "${SIM_ARGS:-}"
+split_mode_args "$@"
+SIM+=("${MODE_ARGS[@]}")  # demos and evaluations in the mode the models train in
 
 for TASK in $SINGLE; do
   for COUNT in ${DEMO_COUNTS:-$N}; do

@@ -17,3 +17,14 @@ side_by_side() {
   wait "$pb" || rc=1
   [ "$rc" = 0 ] || { echo "a run failed: see $OUT/$prefix$a.log and $OUT/$prefix$b.log" >&2; exit 1; }
 }
+
+# split_mode_args ARGS...: MODE_ARGS, the mode.* overrides among ARGS, and OTHER_ARGS, the rest. The
+# mode's overrides go to demos, training and every evaluation alike: a checkpoint refuses an
+# evaluation in another mode than it was trained in (n_rotations, the grid).
+split_mode_args() {
+  MODE_ARGS=(); OTHER_ARGS=()
+  local a
+  for a in "$@"; do
+    case "$a" in mode.*|+mode.*|++mode.*) MODE_ARGS+=("$a") ;; *) OTHER_ARGS+=("$a") ;; esac
+  done
+}

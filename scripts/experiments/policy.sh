@@ -12,6 +12,7 @@
 # Re-running the same command resumes: demos, training (resume=true) and evaluations
 # (skip_done=true; a killed one from its journal) continue where they stopped.
 #   ./scripts/experiments/policy.sh TASK MODE OUT [STEPS] [N_DEMOS] [train.py overrides ...]
+# (mode.* overrides, e.g. mode.n_rotations=24, reach the demos and evaluations too)
 #   e.g. ./scripts/experiments/policy.sh put-blocks-in-bowls-seen-colors planar_cpu OUT 4000 100
 #        CHECKPOINTS=3 ./scripts/experiments/policy.sh open-drawer sixdof_cpu OUT 1500 100
 #        RECIPE=cpu_b16 TRAIN_MINUTES=15 ./scripts/experiments/policy.sh put-blocks-in-bowls-seen-colors planar_cpu OUT 1300 100
@@ -25,12 +26,13 @@ N_VAL="${N_VAL:-20}"; N_TEST="${N_TEST:-50}"
 read -r -a SIM <<< "${SIM_ARGS:-}"
 RUN="$OUT/run-n$N"
 DATA="${DEMO_DIR:-$OUT/data}"
-COMMON=(task="$TASK" mode="$MODE")
+split_mode_args "$@"
+COMMON=(task="$TASK" mode="$MODE" "${MODE_ARGS[@]}")
 mkdir -p "$OUT"
 $PY scripts/demos.py "${COMMON[@]}" split=train n="$N" data_dir="$DATA" workers=2 "${SIM[@]}"
 $PY scripts/demos.py "${COMMON[@]}" split=val n="$N_VAL" data_dir="$DATA" workers=2 "${SIM[@]}"
 $PY scripts/train.py "${COMMON[@]}" data_dir="$DATA" n_demos="$N" n_val_demos="$N_VAL" run_dir="$RUN" resume=true \
-    model="$MODEL" recipe="${RECIPE:-cpu}" steps="$STEPS" save_every="$EVERY" val_every="$EVERY" train_minutes="${TRAIN_MINUTES:-60}" threads=2 "$@"
+    model="$MODEL" recipe="${RECIPE:-cpu}" steps="$STEPS" save_every="$EVERY" val_every="$EVERY" train_minutes="${TRAIN_MINUTES:-60}" threads=2 "${OTHER_ARGS[@]}"
 EVAL=("${COMMON[@]}" split=test n_episodes="$N_TEST" skip_done=true "${SIM[@]}")
 $PY scripts/eval.py "${COMMON[@]}" split=val checkpoint=all n_episodes="$N_VAL" run_dir="$RUN" threads=2 skip_done=true "${SIM[@]}"
 $PY scripts/eval.py "${EVAL[@]}" checkpoint=best best_by="${BEST_BY:-score}" run_dir="$RUN" threads=2 \

@@ -18,7 +18,7 @@ mode:
 model:
   name: transporter_lang_cpu_sixdof
   init_seed: 0
-  precision: bf16
+  precision: auto
   streams:
   - spatial
   lateral: false
@@ -40,6 +40,7 @@ model:
     attention: add
     transport: concat
     language_input: 4
+    language_roles: 4
   n_rotations: null
   crop_size: 64
   transport:
@@ -47,8 +48,10 @@ model:
     correlation: fft
     query_rotation: features
     query_microbatch: null
+    query_frame: world
   heads:
     pick_yaw: true
+    pick_yaw_crop: 0
     z: true
     z_from: table
     roll_pitch: true
@@ -78,19 +81,22 @@ model:
 task: pick-cube-color-seen-colors
 n_demos: 100
 n_val_demos: 20
-data_dir: /work/exp/table/pick-cube-color-seen-colors/data
-run_dir: /work/exp/table/pick-cube-color-seen-colors/run-n100
-steps: 1700
+data_dir: /work/exp/pc/pick-cube-color-seen-colors/data
+run_dir: /work/exp/pc/pick-cube-color-seen-colors/run-n100
+steps: 2400
 augment: true
+task_balance: tasks
 seed: 0
 resume: true
 trust_checkpoint: false
 stop_at: null
+train_minutes: 30
 time_limit_min: null
-train_minutes: 35
 log_every: 10
-val_every: 340
-save_every: 340
+logger:
+- tensorboard
+val_every: 480
+save_every: 480
 device: auto
 threads: 2
 optim:
