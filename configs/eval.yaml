@@ -1,6 +1,6 @@
 # python scripts/eval.py task=NAME split=val|test checkpoint=PATH|best|all|last n_episodes=100 run_dir=RUN [agent=random|oracle]
 defaults:
-  - mode: planar_cpu  # used by agent=random / oracle (train.yaml's default); a model uses the mode it was trained with
+  - mode: planar_cpu  # train.yaml's default; pass a model's training mode and mode.* overrides (a mismatch is an error naming it)
   - camera: five      # use the rig the demonstrations were made with
   - _self_
   - override hydra/job_logging: cliport6d   # log_level below
