@@ -102,10 +102,10 @@ def test_failed_seeds_are_recorded(tmp_path, monkeypatch):
     import cliport6d.data.generate as gen
 
     def always_fail(index):
-        return index, gen.episode_seed("train", index), "plan:test failure"
+        return index, gen.episode_seed("train", index), "plan:test failure", None
 
     monkeypatch.setattr(gen, "_setup", lambda job: None)
-    monkeypatch.setattr(gen, "_run", always_fail)
+    monkeypatch.setattr(gen, "_episode", always_fail)
     report = generate(DemoJob(TASK, "train", str(tmp_path), mode(), {}), n=2, max_attempts_factor=2)
     assert report.written == 0 and len(report.failed) == 4
     recorded = json.loads((tmp_path / f"{TASK}-train" / "failed_seeds.json").read_text())

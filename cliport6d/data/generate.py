@@ -91,14 +91,6 @@ def _write(job: DemoJob, episode: dict) -> None:
     write_episode(episode_path(job.data_dir, job.task, job.split, episode["seed"]), **episode)
 
 
-def _run(index: int) -> tuple[int, int, str | None]:
-    """Run episode ``index`` and write it if the oracle succeeded (one process or a pool's worker)."""
-    index, seed, why, episode = _episode(index)
-    if episode is not None:
-        _write(_WORKER["job"], episode)
-    return index, seed, why
-
-
 def _ray_episode(job: DemoJob, index: int) -> tuple[int, int, str | None, dict | None]:
     """One Ray task: :func:`_episode` in this worker's simulator, built on its first task of ``job``."""
     if _WORKER.get("job") != job:
@@ -150,8 +142,11 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
     need = n - report.existing
     bar = tqdm(total=n, initial=report.existing, desc=f"{job.task}-{job.split}", unit="episode")
 
-    def record(index: int, seed: int, why: str | None) -> None:
-        if why is None:
+    def record(index: int, seed: int, why: str | None, episode: dict | None) -> None:
+        # Only this process writes, in seed order: a pool's workers run ahead of the results taken,
+        # and an episode past the n-th must not reach the disk.
+        if episode is not None:
+            _write(job, episode)
             report.written += 1
             bar.update(1)
         else:
@@ -164,23 +159,21 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
             session.connect()
             # in seed order, so that the episodes kept are those one process keeps
             with Ordered(_ray_episode, ((job, i) for i in todo)) as results:
-                for index, seed, why, episode in results:
-                    if episode is not None:
-                        _write(job, episode)
-                    record(index, seed, why)
+                for res in results:
+                    record(*res)
                     if report.written >= need:
                         break
     elif need > 0:
         if workers <= 1:
             _setup(job)
             for i in todo:
-                record(*_run(i))
+                record(*_episode(i))
                 if report.written >= need:
                     break
         else:
             ctx = mp.get_context("spawn")
             with ctx.Pool(workers, initializer=_setup, initargs=(job,)) as pool:
-                for res in pool.imap(_run, todo):
+                for res in pool.imap(_episode, todo):
                     record(*res)
                     if report.written >= need:
                         pool.terminate()
