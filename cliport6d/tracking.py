@@ -142,13 +142,14 @@ class TrainingLog:
         if self.mlflow is not None:
             self.mlflow.metrics({f"{prefix}/{k}": v for k, v in values.items()}, step)
 
-    def close(self, failed: bool = False) -> None:
-        """Flush TensorBoard; mark the MLflow run FINISHED (or FAILED: training raised). A resumed
-        training sets it RUNNING again."""
+    def close(self, status: str = "FINISHED") -> None:
+        """Flush TensorBoard; mark the MLflow run ``status``: FINISHED, FAILED (training raised) or
+        KILLED (a signal stopped it, :class:`cliport6d.train.TrainingStopped`). A resumed training
+        sets it RUNNING again."""
         if self.tb is not None:
             self.tb.close()
         if self.mlflow is not None:
-            self.mlflow.end("FAILED" if failed else "FINISHED")
+            self.mlflow.end(status)
 
 
 def _warn(run_dir: str | Path, what: str, e: Exception) -> None:

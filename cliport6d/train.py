@@ -15,6 +15,8 @@ import contextlib
 import json
 import math
 import os
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -218,6 +220,43 @@ class NonFiniteLossError(FloatingPointError):
     """Training met a NaN or infinite loss."""
 
 
+class TrainingStopped(Exception):
+    """A signal (a scheduler's SIGTERM before it kills the job, Ctrl-C) ended training after step
+    ``step``, whose checkpoint is written: ``resume=true`` continues from it."""
+
+    def __init__(self, signum: int, step: int, checkpoint: Path):
+        self.signum, self.step, self.checkpoint = signum, step, checkpoint
+        super().__init__(f"{signal.Signals(signum).name} after step {step}: {checkpoint} is written; "
+                         f"resume=true with the same run_dir continues the run from it")
+
+
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+
+@contextlib.contextmanager
+def _stop_requests():
+    """-> a list that gets the number of the first of :data:`STOP_SIGNALS` this process receives.
+    The training loop ends at the next step's end with a checkpoint, so a pre-empted job loses no
+    steps; a second signal interrupts at once (KeyboardInterrupt). Off outside the main thread,
+    where Python cannot install handlers."""
+    got: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+
+    def request(signum: int, frame) -> None:
+        if got:
+            raise KeyboardInterrupt
+        got.append(signum)
+
+    previous = {s: signal.signal(s, request) for s in STOP_SIGNALS}
+    try:
+        yield got
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
 def train(cfg: DictConfig) -> Path:
     """Train per ``cfg`` (configs/train.yaml); returns the run folder. Rank 0 holds the run
     folder's lock (:func:`cliport6d.runlock.run_lock`) throughout: one training per folder."""
@@ -285,75 +324,84 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     def elapsed() -> float:
         return elapsed0 + time.perf_counter() - t_start
 
-    def save(step: int, val_losses: dict | None) -> None:
+    def save(step: int, val_losses: dict | None, step_file: bool = True) -> None:
         extra = {"step": step, "elapsed_s": elapsed(), "scheduler": sched.state_dict(), "val": val_losses,
                  "tasks": tasks, "n_demos": int(cfg.n_demos), "config": OmegaConf.to_container(cfg, resolve=True)}
         # Evaluation reads only weights; AdamW's two moments would triple every step file, so only
         # last.pt (what resume=true reads) carries the optimiser.
-        save_checkpoint(ckdir / f"step{step:07d}.pt", model, extra)
+        if step_file:
+            save_checkpoint(ckdir / f"step{step:07d}.pt", model, extra)
         save_checkpoint(last, model, {**extra, "optimizer": opt.state_dict()})
 
-    try:
-        model.train()
-        max_rotation = np.deg2rad(float(cfg.mode.augment_rotation_deg))  # the mode's (configs/mode/*.yaml)
-        # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
-        # that each fit a time limit; resume=true continues it on the same schedule.
-        end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
-        budget_s = None if cfg.train_minutes is None else 60 * float(cfg.train_minutes)
-        if budget_s is not None and elapsed0 >= budget_s and start < end:
-            print(f"train_minutes={cfg.train_minutes} already spent by step {start} ({elapsed0 / 60:.1f} min): no further steps")
-            end = start
-        bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
-        t_last = time.perf_counter()
-        for step in bar:
-            rng = np.random.default_rng([int(cfg.seed), step, rank])
-            # Under DDP every rank draws the step's order from the same generator and takes its own
-            # slice of it, so no sample is in two ranks' batches; each rank augments its own.
-            order_rng = np.random.default_rng([int(cfg.seed), step]) if world > 1 else None
-            torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
-            batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
-                                                 order_rng=order_rng, shard=(rank, world),
-                                                 balance=str(cfg.task_balance))), device)
-            total, parts = net(batch)
-            if not _agreed([bool(torch.isfinite(total))], world, device, by="all")[0]:  # before backward: the optimiser steps inside it
-                raise NonFiniteLossError(
-                    f"step {step + 1}: the loss is {float(total.detach())} ("
-                    + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
-                    + f"); stopped before updating the weights. The last good checkpoint is kept "
-                    f"({ckdir / 'last.pt'} if it exists); lower optim.lr, set optim.grad_clip, or check the demos of this batch")
-            optimizer_step(total, opt, params, cfg.optim.grad_clip)
-            sched.step()
-            done = step + 1
-            val_losses = None
-            if rank == 0:
-                if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
-                    now = time.perf_counter()
-                    rate = int(cfg.log_every) / max(now - t_last, 1e-9)
-                    t_last = now
-                    logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
-                            "steps_per_s": rate,
-                            **{f"loss/{k}": float(v) for k, v in parts.items()}}
-                    log.scalars("train", {k: v for k, v in logs.items() if k != "step"}, done)
-                    _append_jsonl(metrics_path, logs)
-                    bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
-                if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
-                    val_losses = validation_loss(model, val, int(cfg.batch_size), device)
-                    model.train()
-                    log.scalars("val", val_losses, done)
-                    _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
-            # train_minutes counts the run's minutes across resumes. Rank 0's clock decides for every
-            # rank, which must stop after the same step.
-            out_of_budget = _agreed([budget_s is not None and elapsed() > budget_s], world, device, by="rank 0")[0]
-            if rank == 0 and (done % int(cfg.save_every) == 0 or done == end or out_of_budget):
-                save(done, val_losses)
-            if out_of_budget:
+    with _stop_requests() as stops:
+        try:
+            model.train()
+            max_rotation = np.deg2rad(float(cfg.mode.augment_rotation_deg))  # the mode's (configs/mode/*.yaml)
+            # stop_at ends this process early (a checkpoint is written) so a long run can be split into jobs
+            # that each fit a time limit; resume=true continues it on the same schedule.
+            end = int(cfg.steps) if cfg.stop_at is None else min(int(cfg.steps), int(cfg.stop_at))
+            budget_s = None if cfg.train_minutes is None else 60 * float(cfg.train_minutes)
+            if budget_s is not None and elapsed0 >= budget_s and start < end:
+                print(f"train_minutes={cfg.train_minutes} already spent by step {start} ({elapsed0 / 60:.1f} min): no further steps")
+                end = start
+            bar = tqdm(range(start, end), initial=start, total=int(cfg.steps), desc="train", disable=rank != 0)
+            t_last = time.perf_counter()
+            for step in bar:
+                rng = np.random.default_rng([int(cfg.seed), step, rank])
+                # Under DDP every rank draws the step's order from the same generator and takes its own
+                # slice of it, so no sample is in two ranks' batches; each rank augments its own.
+                order_rng = np.random.default_rng([int(cfg.seed), step]) if world > 1 else None
+                torch.manual_seed(int(cfg.seed) * 1_000_003 + step)
+                batch = _to_device(next(data.batches(int(cfg.batch_size), rng, augment=bool(cfg.augment), max_rotation=max_rotation,
+                                                     order_rng=order_rng, shard=(rank, world),
+                                                     balance=str(cfg.task_balance))), device)
+                total, parts = net(batch)
+                if not _agreed([bool(torch.isfinite(total))], world, device, by="all")[0]:  # before backward: the optimiser steps inside it
+                    raise NonFiniteLossError(
+                        f"step {step + 1}: the loss is {float(total.detach())} ("
+                        + ", ".join(f"{k} {float(v.detach()):.4g}" for k, v in parts.items())
+                        + f"); stopped before updating the weights. The last good checkpoint is kept "
+                        f"({ckdir / 'last.pt'} if it exists); lower optim.lr, set optim.grad_clip, or check the demos of this batch")
+                optimizer_step(total, opt, params, cfg.optim.grad_clip)
+                sched.step()
+                done = step + 1
+                val_losses = None
                 if rank == 0:
-                    print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
-                break
-    except BaseException:
-        if log is not None:
-            log.close(failed=True)  # the MLflow run FAILED; TensorBoard flushed
-        raise
+                    if done % int(cfg.log_every) == 0 or done == int(cfg.steps):
+                        now = time.perf_counter()
+                        rate = int(cfg.log_every) / max(now - t_last, 1e-9)
+                        t_last = now
+                        logs = {"step": done, "elapsed_s": elapsed(), "loss": float(total.detach()), "lr": sched.get_last_lr()[0],
+                                "steps_per_s": rate,
+                                **{f"loss/{k}": float(v) for k, v in parts.items()}}
+                        log.scalars("train", {k: v for k, v in logs.items() if k != "step"}, done)
+                        _append_jsonl(metrics_path, logs)
+                        bar.set_postfix(loss=f"{float(total.detach()):.3f}", it_s=f"{rate:.2f}")
+                    if val is not None and (done % int(cfg.val_every) == 0 or done == int(cfg.steps)):
+                        val_losses = validation_loss(model, val, int(cfg.batch_size), device)
+                        model.train()
+                        log.scalars("val", val_losses, done)
+                        _append_jsonl(metrics_path, {"step": done, "elapsed_s": elapsed(), **{f"val/{k}": v for k, v in val_losses.items()}})
+                # train_minutes counts the run's minutes across resumes. Rank 0's clock decides for every
+                # rank, which must stop after the same step; so does rank 0's stop signal.
+                out_of_budget, stopping = _agreed([budget_s is not None and elapsed() > budget_s, bool(stops)],
+                                                  world, device, by="rank 0")
+                stopping = stopping and done < end and not out_of_budget  # else the run ends as planned
+                scheduled = done % int(cfg.save_every) == 0 or done == end or out_of_budget
+                if rank == 0 and (scheduled or stopping):
+                    # a stop writes last.pt only: the step files, which evaluation compares, stay
+                    # those of the run's schedule, whether or not it was interrupted
+                    save(done, val_losses, step_file=scheduled)
+                if stopping:
+                    raise TrainingStopped(stops[0] if stops else signal.SIGTERM, done, last)
+                if out_of_budget:
+                    if rank == 0:
+                        print(f"train_minutes={cfg.train_minutes} spent after step {done}: the run's training budget")
+                    break
+        except BaseException as e:
+            if log is not None:  # TensorBoard flushed, the MLflow run KILLED or FAILED
+                log.close("KILLED" if isinstance(e, (TrainingStopped, KeyboardInterrupt)) else "FAILED")
+            raise
     if log is not None:
         log.close()
     if world > 1:

@@ -154,3 +154,70 @@ def test_resume_after_a_kill_drops_the_rows_logged_after_the_checkpoint(data_dir
     assert _event_steps(run)[-1] == ([3, 4], 3)
     shown = EventAccumulator(str(run / "tb")).Reload().Scalars("train/loss")
     assert [e.step for e in shown] == [1, 2, 3, 4]
+
+
+@pytest.mark.slow
+def test_a_stop_signal_ends_after_the_step_and_the_resume_equals_uninterrupted(data_dir, tmp_path, monkeypatch):
+    """SIGTERM during step 3 (checkpoints every 2 steps): training ends after step 3 with last.pt
+    at step 3 and no step file of its own, and the resumed run's weights and step files are the
+    uninterrupted run's."""
+    import os
+    import signal
+
+    import cliport6d.train as train_module
+
+    train(cfg(data_dir, tmp_path / "straight", 6))
+    step = train_module.optimizer_step
+    calls = []
+
+    def step_then_signal(*args, **kwargs):
+        step(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    run = tmp_path / "stopped"
+    monkeypatch.setattr(train_module, "optimizer_step", step_then_signal)
+    with pytest.raises(train_module.TrainingStopped, match="SIGTERM after step 3.*resume=true"):
+        train(cfg(data_dir, run, 6))
+    monkeypatch.undo()
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is gone with the training
+    assert weights(run)[1]["step"] == 3 and len(calls) == 3
+    assert sorted(p.name for p in (run / "checkpoints").glob("step*.pt")) == ["step0000002.pt"]
+    train(cfg(data_dir, run, 6, resume=True))
+    a, b = weights(tmp_path / "straight")[0], weights(run)[0]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    names = [sorted(p.name for p in (r / "checkpoints").glob("step*.pt")) for r in (tmp_path / "straight", run)]
+    assert names[0] == names[1] == ["step0000002.pt", "step0000004.pt", "step0000006.pt"]
+
+
+@pytest.mark.slow
+def test_the_train_command_exits_143_on_sigterm_with_its_checkpoint(data_dir, tmp_path):
+    """What a cluster scheduler sees: SIGTERM to scripts/train.py gives exit status 128 + 15, the
+    message naming last.pt, and a checkpoint that resume=true reads."""
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    run = tmp_path / "r"
+    p = subprocess.Popen([sys.executable, str(root / "scripts" / "train.py"), f"task={TASK}", "model=tiny", "mode=planar_tiny",
+                          "n_demos=2", "steps=100000", "val_every=0", "save_every=100000", "log_every=1",
+                          f"data_dir={data_dir}", f"run_dir={run}", "threads=1"],
+                         cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not (run / "metrics.jsonl").exists() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert p.poll() is None, p.stdout.read()
+        p.send_signal(signal.SIGTERM)
+        out, _ = p.communicate(timeout=120)
+    finally:
+        p.kill()
+    assert p.returncode == 128 + signal.SIGTERM, out
+    assert "SIGTERM after step" in out and "last.pt" in out
+    ck = weights(run)[1]
+    assert ck["step"] >= 1 and "optimizer" in ck
+    assert not list((run / "checkpoints").glob("step*.pt"))
