@@ -177,11 +177,12 @@ def test_a_stop_signal_ends_after_the_step_and_the_resume_equals_uninterrupted(d
             os.kill(os.getpid(), signal.SIGTERM)
 
     run = tmp_path / "stopped"
+    before = signal.getsignal(signal.SIGTERM)  # not SIG_DFL once an earlier test ran ray.init
     monkeypatch.setattr(train_module, "optimizer_step", step_then_signal)
     with pytest.raises(train_module.TrainingStopped, match="SIGTERM after step 3.*resume=true"):
         train(cfg(data_dir, run, 6))
     monkeypatch.undo()
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is gone with the training
+    assert signal.getsignal(signal.SIGTERM) is before  # the handler is gone with the training
     assert weights(run)[1]["step"] == 3 and len(calls) == 3
     assert sorted(p.name for p in (run / "checkpoints").glob("step*.pt")) == ["step0000002.pt"]
     train(cfg(data_dir, run, 6, resume=True))
