@@ -1,0 +1,17 @@
+- task=cliport-planar-seen
+- mode=planar_cpu
+- data_dir=/work/exp/table/data
+- n_demos=100
+- n_val_demos=10
+- run_dir=/work/exp/table/multi/run-n100
+- resume=true
+- recipe=cpu_b16
+- steps=15000
+- save_every=3000
+- val_every=3000
+- train_minutes=180
+- task_balance=tasks
+- threads=2
+- model.fusion.language_roles=4
+- model.heads.pick_yaw_crop=25
+- model.transport.query_frame=gripper
