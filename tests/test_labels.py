@@ -116,11 +116,13 @@ def test_episodes_keep_the_symmetry_and_older_files_read_as_none(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task, steps", [("stack-block-pyramid-seq-seen-colors", 3), ("put-blocks-in-bowls-seen-colors", None)])
+@pytest.mark.parametrize("task, steps", [("stack-block-pyramid-seq-seen-colors", 3), ("put-blocks-in-bowls-seen-colors", None),
+                                         ("towers-of-hanoi-seq-seen-colors", None)])
 def test_canonical_labels_still_solve_the_task(task, steps):
     """agent=oracle_labels executes the labels a perfect model would predict, canonical yaws included:
     the representative grasp and place must do the task as the oracle's own choice does (the
-    pyramid's first three blocks; every block into a bowl)."""
+    pyramid's first three blocks; every block into a bowl; the seven moves of the rings, grasped
+    and released at the heights the height map gives, one ring at a time)."""
     m = mode_config("planar_cpu")
     spec = LabelSpec.from_config(m)
     env = make_env(task, "train")

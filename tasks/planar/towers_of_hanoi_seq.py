@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import deque
+from types import MappingProxyType
 
 import numpy as np
 
@@ -22,7 +23,10 @@ RING_HEIGHT = 0.02
 STAND_HALF = (0.06, 0.18, 0.005)  # CLIPort's 0.12 x 0.36 x 0.01 stand
 STAND_TOP = 2 * STAND_HALF[2]
 PEG_RADIUS = 0.005
-PEG_HEIGHT = 0.035  # above the stand (visual only: the rings' collision is solid, see build_ring)
+# Above the stand; visual only (the rings' collision is solid, see build_ring). Lower than one ring,
+# so that wherever a ring sits the height map shows the ring's top and not a peg standing through
+# its hole: a grasp read off the map would close above a lone ring.
+PEG_HEIGHT = 0.015
 PEG_Y = (-0.12, 0.0, 0.12)  # in the stand frame (CLIPort's rod_pos)
 ROD_NAMES = ("lighter brown side", "middle of the stand", "darker brown side")
 ON_ROD_TOL = 0.015  # xy metres from a peg (the executor places to about 5 mm, up to 1 cm)
@@ -77,8 +81,9 @@ class TowersOfHanoiSeq(Task):
     **Randomisations:** stand position and yaw; three distinct ring colours from the variant's goal
     colours (unseen variants use the unseen colours in val / test); ring yaws. The rings (outer
     diameters 4.0, 4.9 and 5.8 cm, 2 cm tall) start stacked on the peg of the lighter brown side.
-    The pegs are drawn but have no collision, and the rings collide as solid discs (see
-    ``cliport6d.sim.shapes.build_ring``): a ring is "on" a peg by position.
+    The pegs are drawn, 1.5 cm tall (below a ring's top), but have no collision, and the rings
+    collide as solid discs (see ``cliport6d.sim.shapes.build_ring``): a ring is "on" a peg by
+    position.
 
     **Instruction** (step style, CLIPort's template): "move the {color} ring to the {lighter brown
     side / middle of the stand / darker brown side}" along the optimal 7-move solution; "solved
@@ -92,6 +97,11 @@ class TowersOfHanoiSeq(Task):
 
     max_steps = 10
     lang_style = "step"
+    # A model's pick and place grasp and release a ring as the oracle does. The default grasp, 2 cm
+    # below the top, closes the fingers on the ring below too; the default release, 5 cm above the
+    # top, lets a ring land off its level or peg and costs moves.
+    primitive_heights = MappingProxyType({"pick_depth": GRASP_BELOW_TOP,
+                                          "place_clearance": RING_HEIGHT - GRASP_BELOW_TOP + PLACE_DROP})
 
     def _load_objects(self, rng, options):
         colors = rng.choice(color_pool(self.variant, self.split, N_DISKS), N_DISKS, replace=False).tolist()
