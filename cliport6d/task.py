@@ -12,7 +12,11 @@ their own in any folder named in config (``task_dirs``), without touching the pa
 
 from __future__ import annotations
 
+import ast
+import hashlib
 import importlib.util
+import inspect
+import json
 import sys
 from pathlib import Path
 from types import MappingProxyType
@@ -183,6 +187,38 @@ def load_task_files(dirs: Iterable[str | Path] = ()) -> None:
 def task_names(dirs: Sequence[str | Path] = ()) -> list[str]:
     load_task_files(dirs)
     return sorted(_REGISTRY)
+
+
+def task_source(name: str, task_dirs: Sequence[str | Path] = ()) -> str:
+    """A digest of the code that defines task ``name``: the files, in the task folders, of its class
+    and of the classes it inherits from, and its registered defaults (e.g. the variant).
+
+    Demos record it (:func:`cliport6d.data.episodes.write_episode`) so that episodes made before a
+    task's scene or oracle changed are not reused as if they were current. The files are compared
+    as syntax trees: comments and formatting do not change the digest; code and docstrings do.
+    -> 16 hex digits."""
+    load_task_files(task_dirs)
+    if name not in _REGISTRY:
+        raise KeyError(f"unknown task '{name}'")
+    entry = _REGISTRY[name]
+    files = set()
+    for cls in entry["cls"].__mro__:
+        try:
+            f = Path(inspect.getsourcefile(cls)).resolve()
+        except TypeError:  # a builtin
+            continue
+        if any(f.is_relative_to(d) for d in _LOADED_DIRS):
+            files.add(f)
+    return code_digest(sorted(files), entry["defaults"])
+
+
+def code_digest(files: Sequence[Path], extra: Mapping) -> str:
+    """sha256 of Python ``files`` as syntax trees (comments and layout do not count) and of the
+    JSON of ``extra`` -> its first 16 hex digits."""
+    h = hashlib.sha256(json.dumps(extra, sort_keys=True, default=str).encode())
+    for f in files:
+        h.update(ast.dump(ast.parse(Path(f).read_text(), str(f))).encode())
+    return h.hexdigest()[:16]
 
 
 TASK_GROUPS_FILE = CONFIG_DIR / "task_groups.yaml"

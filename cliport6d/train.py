@@ -36,7 +36,7 @@ from cliport6d.optim import InBackwardAdamW, InBackwardAdamW8bit
 from cliport6d.overrides import check_removed, check_types
 from cliport6d.runlock import run_lock
 from cliport6d.sim.cameras import CONFIG_DIR
-from cliport6d.task import expand_tasks
+from cliport6d.task import expand_tasks, task_source
 from cliport6d.tracking import TrainingLog, check_loggers
 
 
@@ -157,6 +157,11 @@ def validation_loss(model: torch.nn.Module, data: DemoDataset, batch_size: int, 
     return {k: v / n for k, v in sums.items()}
 
 
+def _demo_sources(cfg: DictConfig, tasks: list[str]) -> dict[str, str] | None:
+    """What each task's demos must have been made by (None: ``allow_stale_demos``, not checked)."""
+    return None if cfg.allow_stale_demos else {t: task_source(t) for t in tasks}
+
+
 def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoDataset | None:
     """The val split's first ``n_val_demos`` episodes per task, or None (one line printed) when
     validation is off: ``val_every=0`` or ``n_val_demos=0``."""
@@ -165,7 +170,7 @@ def _val_dataset(cfg: DictConfig, tasks: list[str], spec: LabelSpec) -> DemoData
         print(f"validation off ({why}): no val losses in metrics.jsonl or TensorBoard")
         return None
     try:
-        return DemoDataset(cfg.data_dir, tasks, "val", int(cfg.n_val_demos), spec)
+        return DemoDataset(cfg.data_dir, tasks, "val", int(cfg.n_val_demos), spec, _demo_sources(cfg, tasks))
     except DatasetError as e:
         raise DatasetError(f"validation (val_every={cfg.val_every}) reads n_val_demos={cfg.n_val_demos} episodes per "
                            f"task from the val split: {e}; or set n_val_demos=0 to train without validation") from e
@@ -178,7 +183,8 @@ REMOVED_KEYS = {"time_limit_min": "train_minutes=M (the run's training budget, c
 # train.yaml keys a resumed run may change: where files are, how long and how often this process
 # works, what it logs; everything else decides the weights, so a resume that changes it is refused.
 RESUMABLE_KEYS = ("resume", "trust_checkpoint", "stop_at", "train_minutes", "log_every", "val_every",
-                  "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level", "logger")
+                  "save_every", "n_val_demos", "device", "threads", "data_dir", "run_dir", "log_level", "logger",
+                  "allow_stale_demos")
 
 
 # train.yaml keys added after runs were made, with the value that reproduces how those runs trained.
@@ -282,7 +288,7 @@ def _train(cfg: DictConfig, rank: int, world: int) -> Path:
     tasks = expand_tasks(cfg.task)
     mode = OmegaConf.to_container(cfg.mode, resolve=True)
     spec = LabelSpec.from_config(mode)
-    data = DemoDataset(cfg.data_dir, tasks, "train", int(cfg.n_demos), spec)
+    data = DemoDataset(cfg.data_dir, tasks, "train", int(cfg.n_demos), spec, _demo_sources(cfg, tasks))
     val = _val_dataset(cfg, tasks, spec)
 
     torch.manual_seed(int(cfg.seed))

@@ -16,6 +16,7 @@ ray:
   num_cpus: null      # the local Ray instance's CPUs (null: every core)
 save_views: false     # also store each camera's rgb / depth / seg (large)
 task_dirs: []         # extra folders of user task files
+stale: error          # episodes made by another version of the task's code: error | replace (delete, make again)
 
 log_level: WARNING    # Python logging of libraries: DEBUG | INFO | WARNING | ERROR (INFO: open_clip's model building)
 

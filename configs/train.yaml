@@ -13,6 +13,7 @@ task: put-blocks-in-bowls-seen-colors
 n_demos: 10
 n_val_demos: 5        # val-split episodes for the validation loss
 data_dir: data
+allow_stale_demos: false  # true: train on demos made by another version of their task's code (refused by default)
 run_dir: runs/${model.name}-n${n_demos}
 steps: 1000
 augment: true         # SE(2) rotation (up to the mode's augment_rotation_deg) + translation of maps and labels

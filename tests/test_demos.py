@@ -1,17 +1,20 @@
 """Demonstration files: contents, resume, atomic writes and clear errors."""
 
 import json
+import shutil
 
 import h5py
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from cliport6d.data.episodes import EpisodeFileError, check_episode, list_episodes, read_episode
+from cliport6d.data.dataset import DemoDataset
+from cliport6d.data.episodes import EpisodeFileError, StaleEpisodeError, check_episode, list_episodes, read_episode
 from cliport6d.data.generate import DemoJob, generate
 from cliport6d.data.labels import LabelSpec, decode, encode
 from cliport6d.geometry import wrap_angle
 from cliport6d.sim.cameras import CONFIG_DIR, load_rig_config
+from cliport6d.task import code_digest, task_source
 
 TASK = "put-blocks-in-bowls-seen-colors"
 
@@ -80,6 +83,44 @@ def test_damaged_file_is_regenerated_on_resume(demo_dir):
     victim.write_bytes(b"not hdf5")
     generate(DemoJob(TASK, "train", str(demo_dir), mode(), load_rig_config("five")), n=3)
     read_episode(victim)  # valid again
+
+
+def test_task_source_counts_code_not_comments(tmp_path):
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("PEG_HEIGHT = 0.035\n\ndef f(x):\n    return x + PEG_HEIGHT\n")
+    b.write_text("# the pegs' height\nPEG_HEIGHT = 0.035   # metres\n\n\ndef f(x):\n    return x + PEG_HEIGHT  # above\n")
+    assert code_digest([a], {}) == code_digest([b], {})
+    b.write_text(b.read_text().replace("0.035", "0.015"))
+    assert code_digest([a], {}) != code_digest([b], {})
+    assert code_digest([a], {"variant": "seen"}) != code_digest([a], {"variant": "unseen"})
+    # two variants of one task class: same file, other defaults
+    assert task_source(TASK) == task_source(TASK) != task_source("put-blocks-in-bowls-unseen-colors")
+
+
+def test_demos_of_changed_task_code_are_refused_then_replaced(demo_dir, tmp_path):
+    data = tmp_path / "data"
+    shutil.copytree(demo_dir / f"{TASK}-train", data / f"{TASK}-train")
+    files = list_episodes(data, TASK, "train")
+    source = task_source(TASK)
+    assert read_episode(files[0]).task_source == source
+    with h5py.File(files[0], "r+") as f:  # as if the task's file had changed since this episode
+        f.attrs["task_source"] = "0" * 16
+    (data / f"{TASK}-train" / "failed_seeds.json").write_text(json.dumps({"7": "reward 0.50 after 2 steps"}))
+    spec = LabelSpec.from_config(mode())
+    with pytest.raises(StaleEpisodeError, match=f"{files[0].name}.*task {TASK}'s code"):
+        read_episode(files[0], expect_source=source)
+    read_episode(files[1], expect_source=source)
+    with pytest.raises(StaleEpisodeError, match=files[0].name):  # what train.py builds
+        DemoDataset(data, [TASK], "train", 2, spec, {TASK: source})
+    assert len(DemoDataset(data, [TASK], "train", 2, spec, None).episodes[TASK]) == 2  # allow_stale_demos=true
+    job = DemoJob(TASK, "train", str(data), mode(), load_rig_config("five"))
+    with pytest.raises(StaleEpisodeError, match="1 episodes.*stale=replace"):
+        generate(job, n=2)
+    assert list_episodes(data, TASK, "train") == files  # nothing deleted without being asked
+    report = generate(job, n=1, stale="replace")  # the current episode covers n=1: no simulation runs
+    assert report.replaced == 1 and report.existing == 1 and report.written == 0
+    assert list_episodes(data, TASK, "train") == files[1:]
+    assert not (data / f"{TASK}-train" / "failed_seeds.json").exists()
 
 
 def test_labels_round_trip_through_decode():

@@ -4,7 +4,8 @@
     .venv/bin/python scripts/demos.py ... backend=ray [ray.address=auto|HOST:PORT]   # one Ray task per seed
 
 Resumes after an interruption (existing episodes kept, failed seeds not retried) and prints how many
-seeds failed and why.
+seeds failed and why. Episodes made by an older version of the task's code are refused
+(``stale=replace``: deleted and made again).
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ def main(cfg: DictConfig) -> None:
                   mode=OmegaConf.to_container(cfg.mode, resolve=True), camera=OmegaConf.to_container(cfg.camera, resolve=True),
                   save_views=bool(cfg.save_views), task_dirs=tuple(cfg.task_dirs))
     report = generate(job, int(cfg.n), workers=int(cfg.workers), backend=str(cfg.backend),
-                      ray_address=cfg.ray.address, ray_cpus=cfg.ray.num_cpus)
-    print(f"{cfg.task}-{cfg.split}: {report.existing} episodes already there, {report.written} written, "
+                      ray_address=cfg.ray.address, ray_cpus=cfg.ray.num_cpus, stale=str(cfg.stale))
+    replaced = f" ({report.replaced} stale ones deleted)" if report.replaced else ""
+    print(f"{cfg.task}-{cfg.split}: {report.existing} episodes already there{replaced}, {report.written} written, "
           f"{len(report.failed)} seeds failed")
     for why, count in report.reasons().most_common():
         print(f"  {count} x {why}")

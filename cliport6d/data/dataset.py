@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import functools
 from pathlib import Path
-from typing import Iterator, Sequence
+from typing import Iterator, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -44,9 +44,12 @@ class DemoDataset:
         data_dir: folder with ``<task>-<split>/`` episode folders (``scripts/demos.py``).
         tasks: task names; :meth:`batches` draws over them as its ``balance`` says.
         n_demos: episodes per task (an error if fewer exist).
+        task_sources: each task's :func:`cliport6d.task.task_source`; an episode made by other code
+            of its task is refused (:class:`~cliport6d.data.episodes.StaleEpisodeError`). None: not checked.
     """
 
-    def __init__(self, data_dir: str | Path, tasks: Sequence[str], split: str, n_demos: int, spec: LabelSpec):
+    def __init__(self, data_dir: str | Path, tasks: Sequence[str], split: str, n_demos: int, spec: LabelSpec,
+                 task_sources: Mapping[str, str] | None = None):
         self.spec = spec
         self.samples: list[dict] = []
         self.episodes: dict[str, list[Path]] = {}
@@ -58,7 +61,7 @@ class DemoDataset:
                     f".venv/bin/python scripts/demos.py task={task} split={split} n={n_demos} data_dir={data_dir} mode=<same mode>")
             self.episodes[task] = files
             for f in files:
-                ep = read_episode(f, expect_spec=spec)
+                ep = read_episode(f, expect_spec=spec, expect_source=(task_sources or {}).get(task))
                 for t, s in enumerate(ep.steps):
                     self.samples.append({
                         "task": task, "episode": f.name, "t": t, "color": s.color, "height": s.height, "valid": s.valid,

@@ -3,7 +3,8 @@
 Layout of ``<data_dir>/<task>-<split>/<seed:09d>.h5``::
 
     attrs: format, format_version, task, split, seed, package_version, label_spec (JSON),
-           config (JSON: mode, camera), episode_info (JSON), n_steps, reward, success
+           config (JSON: mode, camera), episode_info (JSON), n_steps, reward, success,
+           task_source (cliport6d.task.task_source of the code that made it; absent in older files)
     steps/<t>/  (t = 0 .. n_steps-1)
         color  (H, W, 3) uint8     height (H, W) float32     valid (H, W) bool
         attrs: instruction (str), reward (float, after the step)
@@ -41,6 +42,10 @@ class EpisodeFileError(ValueError):
     """An episode file that is missing, truncated, foreign, or made for another spec."""
 
 
+class StaleEpisodeError(EpisodeFileError):
+    """An episode made by another version of its task's code (:func:`cliport6d.task.task_source`)."""
+
+
 @dataclass
 class Step:
     color: np.ndarray
@@ -56,6 +61,7 @@ class Step:
 class Episode:
     path: Path
     task: str
+    task_source: str  # '' in files written before it was recorded
     split: str
     seed: int
     label_spec: dict
@@ -70,16 +76,18 @@ def episode_path(data_dir: str | Path, task: str, split: str, seed: int) -> Path
 
 
 def write_episode(path: str | Path, *, task: str, split: str, seed: int, label_spec: LabelSpec,
-                  config: Mapping[str, Any], info: Mapping[str, Any], steps: list[dict[str, Any]], reward: float) -> Path:
+                  config: Mapping[str, Any], info: Mapping[str, Any], steps: list[dict[str, Any]], reward: float,
+                  task_source: str = "") -> Path:
     """Write one episode atomically. Each step dict holds ``topdown`` (TopDown), ``instruction``,
-    ``reward``, ``keypoints`` (labels.encode output) and optionally ``views`` {camera: {rgb, depth, seg}}."""
+    ``reward``, ``keypoints`` (labels.encode output) and optionally ``views`` {camera: {rgb, depth, seg}};
+    ``task_source`` is the digest of the task's code (:func:`cliport6d.task.task_source`)."""
     path = Path(path)
     comp = dict(compression="gzip", compression_opts=4)
     with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, task=task, split=split, seed=int(seed),
                        package_version=cliport6d.__version__, label_spec=json.dumps(label_spec.to_dict()),
                        config=json.dumps(config, default=str), episode_info=json.dumps(info, default=str),
-                       n_steps=len(steps), reward=float(reward), success=bool(reward >= 1 - 1e-6))
+                       n_steps=len(steps), reward=float(reward), success=bool(reward >= 1 - 1e-6), task_source=task_source)
         for t, s in enumerate(steps):
             g = f.create_group(f"steps/{t}")
             td: TopDown = s["topdown"]
@@ -96,7 +104,7 @@ def write_episode(path: str | Path, *, task: str, split: str, seed: int, label_s
     return path
 
 
-def _open(path: Path, expect_spec: LabelSpec | None) -> tuple[h5py.File, dict]:
+def _open(path: Path, expect_spec: LabelSpec | None, expect_source: str | None = None) -> tuple[h5py.File, dict]:
     if not path.is_file():
         raise EpisodeFileError(f"{path}: no such episode file (generate demos with scripts/demos.py)")
     try:
@@ -119,23 +127,35 @@ def _open(path: Path, expect_spec: LabelSpec | None) -> tuple[h5py.File, dict]:
             f"{path}: made for another mode/spec (heightmap {spec['heightmap']}) than requested "
             f"({expect_spec.heightmap.to_dict()}); regenerate demos with the same mode config or train "
             "with the mode the demos were made for")
+    source = str(f.attrs.get("task_source", ""))
+    # A file from before the digest was recorded cannot be checked, and is read as it is.
+    if expect_source and source and source != expect_source:
+        task = f.attrs["task"]
+        f.close()
+        raise StaleEpisodeError(
+            f"{path}: made by another version of task {task}'s code (task_source {source}, now {expect_source}): "
+            f"its scene or oracle changed since. Remake the demos (scripts/demos.py ... stale=replace), "
+            "or use them as they are (train.py allow_stale_demos=true)")
     return f, spec
 
 
-def check_episode(path: str | Path, expect_spec: LabelSpec | None = None) -> None:
-    """Validate an episode file's header (format, version, spec, step groups) without reading arrays."""
+def check_episode(path: str | Path, expect_spec: LabelSpec | None = None, expect_source: str | None = None) -> None:
+    """Validate an episode file's header (format, version, spec, task source, step groups) without
+    reading arrays; ``expect_source`` rejects files made by other task code (:class:`StaleEpisodeError`)."""
     path = Path(path)
-    f, _ = _open(path, expect_spec)
+    f, _ = _open(path, expect_spec, expect_source)
     with f:
         missing = [t for t in range(int(f.attrs["n_steps"])) if f"steps/{t}/keypoints/rc" not in f]
         if missing:
             raise EpisodeFileError(f"{path}: incomplete episode (steps {missing} missing); delete it and re-run scripts/demos.py")
 
 
-def read_episode(path: str | Path, expect_spec: LabelSpec | None = None, load_views: bool = False) -> Episode:
-    """Read and validate an episode file; ``expect_spec`` rejects files made for another spec."""
+def read_episode(path: str | Path, expect_spec: LabelSpec | None = None, load_views: bool = False,
+                 expect_source: str | None = None) -> Episode:
+    """Read and validate an episode file; ``expect_spec`` rejects files made for another spec,
+    ``expect_source`` those made by other task code (:class:`StaleEpisodeError`)."""
     path = Path(path)
-    f, spec = _open(path, expect_spec)
+    f, spec = _open(path, expect_spec, expect_source)
     with f:
         try:
             steps = []
@@ -151,8 +171,9 @@ def read_episode(path: str | Path, expect_spec: LabelSpec | None = None, load_vi
                 ))
         except (KeyError, OSError, ValueError) as e:
             raise EpisodeFileError(f"{path}: corrupt or incomplete episode ({e}); delete it and re-run scripts/demos.py") from e
-        return Episode(path=path, task=str(f.attrs["task"]), split=str(f.attrs["split"]), seed=int(f.attrs["seed"]),
-                       label_spec=spec, info=json.loads(f.attrs["episode_info"]), config=json.loads(f.attrs["config"]),
+        return Episode(path=path, task=str(f.attrs["task"]), task_source=str(f.attrs.get("task_source", "")),
+                       split=str(f.attrs["split"]), seed=int(f.attrs["seed"]), label_spec=spec,
+                       info=json.loads(f.attrs["episode_info"]), config=json.loads(f.attrs["config"]),
                        steps=steps, reward=float(f.attrs["reward"]))
 
 

@@ -1,7 +1,10 @@
 """Demonstration generation: run the oracle on a split's seeds and keep the successful episodes.
 
 Resumable: episodes already on disk are kept and skipped, seeds that failed before are listed in
-``failed_seeds.json`` beside them and not retried, and every file is written atomically.
+``failed_seeds.json`` beside them and not retried, and every file is written atomically. Episodes
+made by another version of the task's code (:func:`cliport6d.task.task_source`) are not kept as if
+they were current: ``stale="error"`` refuses them, ``stale="replace"`` deletes them (and the failed
+seeds) and makes them again.
 """
 
 from __future__ import annotations
@@ -16,10 +19,10 @@ from typing import Any, Iterator, Mapping
 from tqdm import tqdm
 
 from cliport6d.cluster import Ordered, Session, check_backend
-from cliport6d.data.episodes import EpisodeFileError, check_episode, episode_path, write_episode
+from cliport6d.data.episodes import EpisodeFileError, StaleEpisodeError, check_episode, episode_path, list_episodes, write_episode
 from cliport6d.data.labels import LabelSpec, encode
 from cliport6d.io import write_json_atomic
-from cliport6d.task import episode_seed
+from cliport6d.task import episode_seed, task_source
 
 
 @dataclass
@@ -38,6 +41,7 @@ class DemoReport:
     written: int = 0
     existing: int = 0
     failed: dict[int, str] = field(default_factory=dict)
+    replaced: int = 0  # stale episodes deleted to be made again
 
     def reasons(self) -> collections.Counter:
         return collections.Counter(self.failed.values())
@@ -87,8 +91,36 @@ def _episode(index: int) -> tuple[int, int, str | None, dict | None]:
                                    steps=steps, reward=res.reward)
 
 
-def _write(job: DemoJob, episode: dict) -> None:
-    write_episode(episode_path(job.data_dir, job.task, job.split, episode["seed"]), **episode)
+STALE = ("error", "replace")
+
+
+def _write(job: DemoJob, episode: dict, source: str) -> None:
+    write_episode(episode_path(job.data_dir, job.task, job.split, episode["seed"]), **episode, task_source=source)
+
+
+def _drop_stale(job: DemoJob, source: str, stale: str) -> int:
+    """Handle the split's episodes made by other task code as ``stale`` says -> how many were deleted."""
+    old = []
+    for path in list_episodes(job.data_dir, job.task, job.split):
+        try:
+            check_episode(path, expect_source=source)
+        except StaleEpisodeError:
+            old.append(path)
+        except EpisodeFileError:
+            pass  # damaged files are _candidates' to replace
+    if not old:
+        return 0
+    folder = old[0].parent
+    if stale != "replace":
+        raise StaleEpisodeError(
+            f"{folder}: {len(old)} episodes were made by another version of task {job.task}'s code (its scene or "
+            f"oracle changed since they were made). Re-run with stale=replace to delete and remake them, or move "
+            f"the folder away to keep them")
+    for path in old:
+        path.unlink()
+    # the seeds the old code failed on may succeed now
+    (folder / "failed_seeds.json").unlink(missing_ok=True)
+    return len(old)
 
 
 def _ray_episode(job: DemoJob, index: int) -> tuple[int, int, str | None, dict | None]:
@@ -123,21 +155,24 @@ def _candidates(job: DemoJob, failed: Mapping[int, str], report: DemoReport, n: 
 
 
 def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 4, backend: str = "local",
-             ray_address: str | None = None, ray_cpus: int | None = None) -> DemoReport:
+             ray_address: str | None = None, ray_cpus: int | None = None, stale: str = "error") -> DemoReport:
     """Make ``n`` successful episodes of ``job`` (counting those already on disk): in this process
     (``workers=1``), a pool of ``workers`` processes, or (``backend="ray"``) one Ray task per seed on
     the cluster at ``ray_address`` (None: a local Ray instance with ``ray_cpus`` CPUs) whose
     episodes this process writes (:mod:`cliport6d.cluster`). Every backend writes the same
-    episodes."""
+    episodes. ``stale``: what to do with episodes of other task code (:data:`STALE`; module docstring)."""
     check_backend(backend)
+    if stale not in STALE:
+        raise ValueError(f"unknown stale={stale!r}; expected one of {STALE}")
+    source = task_source(job.task, job.task_dirs)
     spec = LabelSpec.from_config(job.mode)
     out_dir = Path(job.data_dir) / f"{job.task}-{job.split}"
     out_dir.mkdir(parents=True, exist_ok=True)
     for stale in out_dir.glob(".*.tmp"):  # left by a worker killed mid-write
         stale.unlink()
+    report = DemoReport(replaced=_drop_stale(job, source, stale))
     failed_file = out_dir / "failed_seeds.json"
     failed: dict[str, str] = json.loads(failed_file.read_text()) if failed_file.exists() else {}
-    report = DemoReport()
     todo = list(_take(_candidates(job, failed, report, n, spec), n * max_attempts_factor))
     need = n - report.existing
     bar = tqdm(total=n, initial=report.existing, desc=f"{job.task}-{job.split}", unit="episode")
@@ -146,7 +181,7 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
         # Only this process writes, in seed order: a pool's workers run ahead of the results taken,
         # and an episode past the n-th must not reach the disk.
         if episode is not None:
-            _write(job, episode)
+            _write(job, episode, source)
             report.written += 1
             bar.update(1)
         else:
