@@ -117,6 +117,7 @@ def test_demos_of_changed_task_code_are_refused_then_replaced(demo_dir, tmp_path
     with pytest.raises(StaleEpisodeError, match="1 episodes.*stale=replace"):
         generate(job, n=2)
     assert list_episodes(data, TASK, "train") == files  # nothing deleted without being asked
+    (data / f"{TASK}-train" / ".000000001.h5.tmp").write_bytes(b"")  # as a worker killed mid-write leaves
     report = generate(job, n=1, stale="replace")  # the current episode covers n=1: no simulation runs
     assert report.replaced == 1 and report.existing == 1 and report.written == 0
     assert list_episodes(data, TASK, "train") == files[1:]

@@ -168,8 +168,8 @@ def generate(job: DemoJob, n: int, workers: int = 1, max_attempts_factor: int = 
     spec = LabelSpec.from_config(job.mode)
     out_dir = Path(job.data_dir) / f"{job.task}-{job.split}"
     out_dir.mkdir(parents=True, exist_ok=True)
-    for stale in out_dir.glob(".*.tmp"):  # left by a worker killed mid-write
-        stale.unlink()
+    for tmp in out_dir.glob(".*.tmp"):  # left by a worker killed mid-write
+        tmp.unlink()
     report = DemoReport(replaced=_drop_stale(job, source, stale))
     failed_file = out_dir / "failed_seeds.json"
     failed: dict[str, str] = json.loads(failed_file.read_text()) if failed_file.exists() else {}
